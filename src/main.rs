@@ -1,1 +1,29 @@
-fn main() {}
+//! The `dcomplete` command line: parsing and printing; the work is in the library.
+
+mod cli;
+
+use clap::{Parser, Subcommand};
+
+/// Dense metric depth from one camera image and a handful of sparse depth points
+/// (Depth Anything V2 ViT-S + DPT with a sparse-depth input channel).
+#[derive(Parser)]
+#[command(name = "dcomplete", version, about, long_about = None)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    Infer(cli::infer::InferArgs),
+    Parity(cli::parity::ParityArgs),
+}
+
+fn main() {
+    let cli = Cli::parse();
+    let status = match cli.command {
+        Command::Infer(args) => cli::infer::run(args),
+        Command::Parity(args) => cli::parity::run(args),
+    };
+    std::process::exit(status);
+}
