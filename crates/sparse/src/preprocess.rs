@@ -228,6 +228,24 @@ mod tests {
     }
 
     #[test]
+    fn same_size_copies_the_image() {
+        // W_in = W and H_in = H: OpenCV copies, and the weights 0, 1, 0, 0 give the same.
+        let (w, h) = (28, 14);
+        let rgb: Vec<f64> = (0..w * h * CHANNELS)
+            .map(|k| (k * 7919 % 256) as f64 / 255.0)
+            .collect();
+        let tensor = preprocess(&rgb, w, h, w, h);
+        for (k, &v) in rgb.iter().enumerate() {
+            let (pixel, c) = (k / CHANNELS, k % CHANNELS);
+            assert_eq!(
+                tensor[c * w * h + pixel],
+                normalise(v, c),
+                "pixel {pixel}, channel {c}"
+            );
+        }
+    }
+
+    #[test]
     fn layout_is_channel_first() {
         // 1x1 image, no resize beyond replication: every pixel of plane c is channel c.
         let tensor = preprocess(&[1.0, 0.0, 0.5], 1, 1, 14, 14);
