@@ -1,0 +1,383 @@
+//! PyTorch `torch.save` zip archives: `<name>/data.pkl`, `<name>/data/<key>` storages and
+//! `<name>/byteorder`, decoded with the restricted pickle reader.
+
+use std::collections::BTreeMap;
+use std::io::Read;
+use std::path::Path;
+
+use crate::pickle::{self, PickleError, StorageType, TensorRef, Value};
+use crate::raw::{DType, RawTensor, RawWeights};
+use crate::Error;
+
+/// Wrapper keys under which training scripts nest the state dict, tried in this order.
+const WRAPPER_KEYS: &[&str] = &["state_dict", "model"];
+
+/// The DataParallel / DistributedDataParallel key prefix, removed when every key has it.
+const MODULE_PREFIX: &str = "module.";
+
+/// The first bytes of a zip archive (local file header).
+pub(crate) const ZIP_MAGIC: &[u8] = b"PK\x03\x04";
+
+/// Reads the state dict of a `torch.save` zip archive held in `bytes` (`path` names it in errors).
+pub(crate) fn read_pth(bytes: &[u8], path: &Path) -> Result<RawWeights, Error> {
+    if !bytes.starts_with(ZIP_MAGIC) {
+        let reason = if bytes.first() == Some(&0x80) {
+            "legacy (pre-1.6, non-zip) torch.save format is not supported; re-save it with \
+             torch.save(..., _use_new_zipfile_serialization=True) or any torch >= 1.6"
+        } else {
+            "not a PyTorch zip checkpoint (no zip signature)"
+        };
+        return Err(Error::format(path, reason));
+    }
+    let mut archive = Archive::open(bytes, path)?;
+    let pickle_bytes = archive.read(&format!("{}data.pkl", archive.prefix))?;
+    let little_endian = match archive.read_optional(&format!("{}byteorder", archive.prefix))? {
+        None => true,
+        Some(b) if b == b"little" => true,
+        Some(b) if b == b"big" => false,
+        Some(b) => {
+            return Err(Error::format(
+                path,
+                format!("byteorder record is {:?}", String::from_utf8_lossy(&b)),
+            ))
+        }
+    };
+    let root = pickle::load(&pickle_bytes).map_err(|e| match e {
+        PickleError::Malformed(m) => Error::format(path, format!("data.pkl: {m}")),
+        PickleError::Refused(m) => Error::Unsafe {
+            path: path.to_owned(),
+            reason: format!("data.pkl: {m}"),
+        },
+    })?;
+    let refs = strip_module_prefix(find_state_dict(&root, path)?);
+    let mut tensors = BTreeMap::new();
+    let mut storages: BTreeMap<String, Vec<u8>> = BTreeMap::new();
+    for (name, r) in refs {
+        let t = materialize(&mut archive, &mut storages, &name, &r, little_endian)?;
+        tensors.insert(name, t);
+    }
+    Ok(RawWeights {
+        tensors,
+        metadata: BTreeMap::new(),
+    })
+}
+
+/// Finds the dict of tensors: the root itself, or the value of a wrapper key (one or two levels).
+fn find_state_dict(root: &Value, path: &Path) -> Result<Vec<(String, TensorRef)>, Error> {
+    let mut current = root.clone();
+    for _depth in 0..3 {
+        let Value::Dict(d) = &current else {
+            return Err(Error::format(path, "the pickled object is not a dict"));
+        };
+        let entries = d.borrow();
+        let wrapped = WRAPPER_KEYS.iter().find_map(|w| {
+            entries.iter().find_map(|(k, v)| match (k, v) {
+                (Value::Str(k), Value::Dict(_)) if k == w => Some(v.clone()),
+                _ => None,
+            })
+        });
+        if let Some(inner) = wrapped {
+            drop(entries);
+            current = inner;
+            continue;
+        }
+        let mut out = Vec::with_capacity(entries.len());
+        for (k, v) in entries.iter() {
+            match (k, v) {
+                (Value::Str(k), Value::Tensor(t)) => out.push((k.clone(), (**t).clone())),
+                (Value::Str(k), other) => {
+                    return Err(Error::format(
+                        path,
+                        format!("state dict entry `{k}` is a {}, not a tensor", other.kind()),
+                    ))
+                }
+                (k, _) => {
+                    return Err(Error::format(
+                        path,
+                        format!("state dict has a key of type {}, not a string", k.kind()),
+                    ))
+                }
+            }
+        }
+        if out.is_empty() {
+            return Err(Error::format(path, "the state dict holds no tensors"));
+        }
+        return Ok(out);
+    }
+    Err(Error::format(
+        path,
+        "state dict nested deeper than 2 wrapper levels",
+    ))
+}
+
+fn strip_module_prefix(mut entries: Vec<(String, TensorRef)>) -> Vec<(String, TensorRef)> {
+    while !entries.is_empty() && entries.iter().all(|(k, _)| k.starts_with(MODULE_PREFIX)) {
+        for (k, _) in entries.iter_mut() {
+            k.drain(..MODULE_PREFIX.len());
+        }
+    }
+    entries
+}
+
+/// Gathers a tensor's values from its storage, checking offset, sizes and strides first.
+fn materialize(
+    archive: &mut Archive,
+    storages: &mut BTreeMap<String, Vec<u8>>,
+    name: &str,
+    r: &TensorRef,
+    little_endian: bool,
+) -> Result<RawTensor, Error> {
+    let path = archive.path;
+    let StorageType {
+        name: torch_dtype,
+        elem_size,
+    } = r.storage.ty;
+    let dtype =
+        match torch_dtype {
+            "float32" => DType::F32,
+            "float16" => DType::F16,
+            "bfloat16" => DType::BF16,
+            other => return Err(Error::format(
+                path,
+                format!(
+                    "tensor `{name}` has dtype {other}; accepted are float32, float16 and bfloat16"
+                ),
+            )),
+        };
+    let bad = |reason: String| Error::format(path, format!("tensor `{name}`: {reason}"));
+    let numel = r
+        .size
+        .iter()
+        .try_fold(1usize, |acc, &s| acc.checked_mul(s))
+        .ok_or_else(|| bad(format!("size {:?} overflows", r.size)))?;
+    // Highest element index the view touches; an empty view touches nothing.
+    let last = if numel == 0 {
+        None
+    } else {
+        r.size
+            .iter()
+            .zip(&r.stride)
+            .try_fold(r.offset, |acc, (&s, &st)| {
+                acc.checked_add((s - 1).checked_mul(st)?)
+            })
+    };
+    if numel > 0 {
+        match last {
+            Some(l) if l < r.storage.numel => {}
+            _ => {
+                return Err(bad(format!(
+                    "offset {} size {:?} stride {:?} reach past its storage of {} elements",
+                    r.offset, r.size, r.stride, r.storage.numel
+                )))
+            }
+        }
+    }
+    if !storages.contains_key(&r.storage.key) {
+        let entry = format!("{}data/{}", archive.prefix, r.storage.key);
+        let bytes = archive.read(&entry)?;
+        let expected = r.storage.numel.checked_mul(elem_size);
+        if expected != Some(bytes.len()) {
+            return Err(Error::format(
+                path,
+                format!(
+                    "storage {entry} has {} bytes, its record says {} elements of {elem_size} bytes",
+                    bytes.len(),
+                    r.storage.numel
+                ),
+            ));
+        }
+        storages.insert(r.storage.key.clone(), bytes);
+    }
+    let storage = storages
+        .get(&r.storage.key)
+        .ok_or_else(|| bad("storage vanished".into()))?;
+    let values = dtype.decode_all(storage, little_endian);
+    let data = gather(&values, r.offset, &r.size, &r.stride, numel);
+    Ok(RawTensor {
+        shape: r.size.clone(),
+        dtype,
+        data,
+    })
+}
+
+/// Row-major copy of a strided view (bounds already checked by the caller).
+fn gather(
+    values: &[f32],
+    offset: usize,
+    size: &[usize],
+    stride: &[usize],
+    numel: usize,
+) -> Vec<f32> {
+    let mut out = Vec::with_capacity(numel);
+    if numel == 0 {
+        return out;
+    }
+    let mut index = vec![0usize; size.len()];
+    let mut at = offset;
+    loop {
+        out.push(values[at]);
+        // Odometer increment from the last axis.
+        let mut axis = size.len();
+        loop {
+            if axis == 0 {
+                return out;
+            }
+            axis -= 1;
+            index[axis] += 1;
+            at += stride[axis];
+            if index[axis] < size[axis] {
+                break;
+            }
+            at -= stride[axis] * size[axis];
+            index[axis] = 0;
+        }
+    }
+}
+
+/// Upper bound on the declared size of a compressed entry, against zip bombs.
+const MAX_INFLATED: u64 = 16 << 30;
+
+/// A torch zip archive with the record prefix (`archive/`, `model/`...) found from `data.pkl`.
+struct Archive<'a> {
+    zip: zip::ZipArchive<std::io::Cursor<&'a [u8]>>,
+    prefix: String,
+    path: &'a Path,
+    len: u64,
+}
+
+impl<'a> Archive<'a> {
+    fn open(bytes: &'a [u8], path: &'a Path) -> Result<Self, Error> {
+        let zip = zip::ZipArchive::new(std::io::Cursor::new(bytes))
+            .map_err(|e| Error::format(path, format!("not a readable zip archive: {e}")))?;
+        let prefixes: Vec<String> = zip
+            .file_names()
+            .filter_map(|n| n.strip_suffix("data.pkl"))
+            .filter(|p| p.is_empty() || (p.ends_with('/') && p.matches('/').count() == 1))
+            .map(str::to_owned)
+            .collect();
+        let prefix = match prefixes.as_slice() {
+            [p] => p.clone(),
+            [] => return Err(Error::format(path, "zip archive has no data.pkl record")),
+            _ => {
+                return Err(Error::format(
+                    path,
+                    "zip archive has several data.pkl records",
+                ))
+            }
+        };
+        Ok(Archive {
+            zip,
+            prefix,
+            path,
+            len: bytes.len() as u64,
+        })
+    }
+
+    fn read_optional(&mut self, name: &str) -> Result<Option<Vec<u8>>, Error> {
+        if self.zip.index_for_name(name).is_none() {
+            return Ok(None);
+        }
+        self.read(name).map(Some)
+    }
+
+    /// Reads one entry after checking its declared size; a short or corrupt entry is an error.
+    fn read(&mut self, name: &str) -> Result<Vec<u8>, Error> {
+        let path = self.path;
+        let archive_len = self.len;
+        let mut entry = self
+            .zip
+            .by_name(name)
+            .map_err(|e| Error::format(path, format!("zip record {name}: {e}")))?;
+        let declared = entry.size();
+        let limit = if entry.compression() == zip::CompressionMethod::Stored {
+            archive_len
+        } else {
+            MAX_INFLATED
+        };
+        if declared > limit {
+            return Err(Error::format(
+                path,
+                format!("zip record {name} declares {declared} bytes, more than the archive holds"),
+            ));
+        }
+        let len = usize::try_from(declared)
+            .map_err(|_| Error::format(path, format!("zip record {name} too large")))?;
+        // Never reserve more than the archive's own size: a compressed entry may lie.
+        let mut out = Vec::with_capacity(len.min(self.len as usize));
+        (&mut entry)
+            .take(declared)
+            .read_to_end(&mut out)
+            .map_err(|e| Error::format(path, format!("zip record {name}: {e}")))?;
+        if out.len() != len {
+            return Err(Error::format(
+                path,
+                format!(
+                    "zip record {name} is truncated: {} of {declared} bytes",
+                    out.len()
+                ),
+            ));
+        }
+        Ok(out)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn gather_matches_naive_strided_indexing() {
+        let values: Vec<f32> = (0..40).map(|i| i as f32).collect();
+        // A transposed 3x4 view at offset 2 (stride (1, 3)), plus a 2x1x3 view with a zero stride.
+        let cases: &[(usize, &[usize], &[usize])] = &[
+            (2, &[3, 4], &[1, 3]),
+            (5, &[2, 1, 3], &[7, 0, 2]),
+            (0, &[0, 4], &[4, 1]),
+        ];
+        for &(offset, size, stride) in cases {
+            let numel: usize = size.iter().product();
+            let got = gather(&values, offset, size, stride, numel);
+            let mut expect = Vec::new();
+            if numel > 0 {
+                for i in 0..numel {
+                    let mut rem = i;
+                    let mut at = offset;
+                    for ax in (0..size.len()).rev() {
+                        at += (rem % size[ax]) * stride[ax];
+                        rem /= size[ax];
+                    }
+                    expect.push(values[at]);
+                }
+            }
+            assert_eq!(
+                got, expect,
+                "offset {offset} size {size:?} stride {stride:?}"
+            );
+        }
+    }
+
+    #[test]
+    fn module_prefix_is_removed_only_when_every_key_has_it() {
+        let r = TensorRef {
+            storage: pickle::StorageRef {
+                ty: StorageType {
+                    name: "float32",
+                    elem_size: 4,
+                },
+                key: "0".into(),
+                numel: 1,
+            },
+            offset: 0,
+            size: vec![],
+            stride: vec![],
+        };
+        let keys = |v: Vec<(String, TensorRef)>| v.into_iter().map(|(k, _)| k).collect::<Vec<_>>();
+        let all = vec![
+            ("module.module.a".to_string(), r.clone()),
+            ("module.module.b".into(), r.clone()),
+        ];
+        assert_eq!(keys(strip_module_prefix(all)), ["a", "b"]);
+        let mixed = vec![("module.a".to_string(), r.clone()), ("b".into(), r)];
+        assert_eq!(keys(strip_module_prefix(mixed)), ["module.a", "b"]);
+    }
+}
