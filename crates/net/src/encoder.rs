@@ -1,0 +1,181 @@
+//! The DINOv2 ViT encoder up to the last intermediate layer (spec 4.2-4.6).
+
+use rayon::prelude::*;
+
+use crate::config::ModelConfig;
+use crate::error::Result;
+use crate::ops::attention::attention;
+use crate::ops::conv::PatchEmbed;
+use crate::ops::math::gelu_inplace;
+use crate::ops::norm::LayerNorm;
+use crate::ops::{bicubic_pos_embed, Linear};
+use crate::trace::{Phase, Trace};
+use crate::weights::Scope;
+
+/// One pre-norm transformer block with LayerScale on both branches.
+struct Block {
+    norm1: LayerNorm,
+    qkv: Linear,
+    proj: Linear,
+    ls1: Vec<f32>,
+    norm2: LayerNorm,
+    fc1: Linear,
+    fc2: Linear,
+    ls2: Vec<f32>,
+}
+
+/// Patch embedding, class token, positional embedding, blocks `0..=l_3` and the final norm.
+pub(crate) struct Encoder {
+    patch: PatchEmbed,
+    cls: Vec<f32>,
+    pos_embed: Vec<f32>,
+    grid: usize,
+    blocks: Vec<Block>,
+    norm: LayerNorm,
+    heads: usize,
+    layers: [usize; 4],
+}
+
+fn layer_norm(vb: &mut Scope, name: &str, d: usize) -> Result<LayerNorm> {
+    let mut vb = vb.pp(name);
+    Ok(LayerNorm {
+        weight: vb.get("weight", &[d])?,
+        bias: vb.get("bias", &[d])?,
+    })
+}
+
+fn linear(vb: &mut Scope, name: &str, out: usize, inp: usize) -> Result<Linear> {
+    let mut vb = vb.pp(name);
+    Ok(Linear {
+        weight: vb.get("weight", &[out, inp])?,
+        bias: vb.get("bias", &[out])?,
+    })
+}
+
+/// Working buffers of the blocks, allocated once per forward pass.
+struct Buffers {
+    normed: Vec<f32>,
+    qkv: Vec<f32>,
+    heads: Vec<f32>,
+    branch: Vec<f32>,
+    hidden: Vec<f32>,
+}
+
+impl Encoder {
+    /// Reads every `pretrained.*` tensor (blocks after `l_3` are checked, then dropped).
+    pub fn load(vb: &mut Scope, cfg: &ModelConfig) -> Result<Encoder> {
+        let (d, m, p, g) = (cfg.embed_dim, cfg.mlp_dim, cfg.patch_size, cfg.pos_grid);
+        let cls = vb.get("cls_token", &[1, 1, d])?;
+        let pos_embed = vb.get("pos_embed", &[1, 1 + g * g, d])?;
+        vb.get_optional("mask_token", &[1, d])?;
+        let mut pe = vb.pp("patch_embed.proj");
+        let patch = PatchEmbed {
+            weight: pe.get("weight", &[d, cfg.in_channels, p, p])?,
+            bias: pe.get("bias", &[d])?,
+            cin: cfg.in_channels,
+            patch: p,
+        };
+        let mut blocks = Vec::new();
+        for i in 0..cfg.depth {
+            let mut b = vb.pp(&format!("blocks.{i}"));
+            let block = Block {
+                norm1: layer_norm(&mut b, "norm1", d)?,
+                qkv: linear(&mut b, "attn.qkv", 3 * d, d)?,
+                proj: linear(&mut b, "attn.proj", d, d)?,
+                ls1: b.get("ls1.gamma", &[d])?,
+                norm2: layer_norm(&mut b, "norm2", d)?,
+                fc1: linear(&mut b, "mlp.fc1", m, d)?,
+                fc2: linear(&mut b, "mlp.fc2", d, m)?,
+                ls2: b.get("ls2.gamma", &[d])?,
+            };
+            // Blocks after l_3 cannot affect the output (spec 4.6).
+            if i <= cfg.intermediate_layers[3] {
+                blocks.push(block);
+            }
+        }
+        Ok(Encoder {
+            patch,
+            cls,
+            pos_embed,
+            grid: g,
+            blocks,
+            norm: layer_norm(vb, "norm", d)?,
+            heads: cfg.num_heads,
+            layers: cfg.intermediate_layers,
+        })
+    }
+
+    /// The four normed intermediate features `[H_p W_p, D]` of the image `x` (`[C_in, h, w]`,
+    /// multiples of the patch size).
+    pub fn forward(&self, x: &[f32], h: usize, w: usize, trace: &mut Trace) -> [Vec<f32>; 4] {
+        let d = self.cls.len();
+        let (hp, wp) = (h / self.patch.patch, w / self.patch.patch);
+        let t = 1 + hp * wp;
+        let mut z = vec![0.0; t * d];
+        trace.timed(Phase::Embed, || {
+            self.patch.forward(x, h, w, &mut z[d..]);
+            z[..d].copy_from_slice(&self.cls);
+            let pos = bicubic_pos_embed(&self.pos_embed, self.grid, d, hp, wp);
+            z.par_iter_mut().zip(&pos).for_each(|(v, p)| *v += p);
+        });
+        trace.emit("encoder.embed", &[1, t, d], &z);
+        let m = self.blocks[0].fc1.out_dim();
+        let mut buf = Buffers {
+            normed: vec![0.0; t * d],
+            qkv: vec![0.0; t * 3 * d],
+            heads: vec![0.0; t * d],
+            branch: vec![0.0; t * d],
+            hidden: vec![0.0; t * m],
+        };
+        let mut features: [Vec<f32>; 4] = Default::default();
+        let mut next = 0;
+        for (l, block) in self.blocks.iter().enumerate() {
+            self.block(block, &mut z, &mut buf, trace);
+            if next < 4 && self.layers[next] == l {
+                let feature = trace.timed(Phase::EncoderOther, || {
+                    self.norm.forward(&z, &mut buf.normed);
+                    buf.normed[d..].to_vec()
+                });
+                trace.emit(&format!("encoder.feature{next}"), &[1, t - 1, d], &feature);
+                features[next] = feature;
+                next += 1;
+            }
+        }
+        features
+    }
+
+    fn block(&self, b: &Block, z: &mut [f32], buf: &mut Buffers, trace: &mut Trace) {
+        let d = self.cls.len();
+        let t = z.len() / d;
+        trace.timed(Phase::EncoderOther, || b.norm1.forward(z, &mut buf.normed));
+        trace.timed(Phase::Attention, || {
+            b.qkv.forward(&buf.normed, &mut buf.qkv);
+            attention(&buf.qkv, t, d, self.heads, &mut buf.heads);
+            b.proj.forward(&buf.heads, &mut buf.branch);
+        });
+        trace.timed(Phase::EncoderOther, || {
+            add_scaled(z, &buf.branch, &b.ls1);
+            b.norm2.forward(z, &mut buf.normed);
+        });
+        trace.timed(Phase::Mlp, || {
+            b.fc1.forward(&buf.normed, &mut buf.hidden);
+            buf.hidden.par_chunks_mut(4096).for_each(gelu_inplace);
+            b.fc2.forward(&buf.hidden, &mut buf.branch);
+        });
+        trace.timed(Phase::EncoderOther, || add_scaled(z, &buf.branch, &b.ls2));
+    }
+}
+
+/// `z += gamma (.) branch`, row by row (LayerScale residual).
+fn add_scaled(z: &mut [f32], branch: &[f32], gamma: &[f32]) {
+    let d = gamma.len();
+    z.par_chunks_mut(d * 64)
+        .zip(branch.par_chunks(d * 64))
+        .for_each(|(z, br)| {
+            for (zr, br) in z.chunks_exact_mut(d).zip(br.chunks_exact(d)) {
+                for ((v, &a), &g) in zr.iter_mut().zip(br).zip(gamma) {
+                    *v += g * a;
+                }
+            }
+        });
+}

@@ -1,0 +1,187 @@
+//! Scalar functions written so that loops over them vectorise: exp, erf, exact GELU,
+//! overflow-free sigmoid.
+
+/// 1.5 * 2^23: adding and subtracting it rounds an f32 of magnitude < 2^22 to an integer.
+const ROUND_MAGIC: f32 = 12_582_912.0;
+
+/// `e^x` in f32, relative error below 2e-7 (Cephes range reduction and polynomial);
+/// results below about 1e-38 flush towards the smallest normal range instead of 0.
+#[inline(always)]
+pub(crate) fn exp(x: f32) -> f32 {
+    let x = x.clamp(-87.0, 88.0);
+    let n = (x * std::f32::consts::LOG2_E + ROUND_MAGIC) - ROUND_MAGIC;
+    // ln 2 split in a part exact in f32 and a remainder, so that r is accurate.
+    let r = x - n * 0.693_359_4 - n * -2.121_944_4e-4;
+    let mut p = 1.987_569_1e-4;
+    p = p * r + 1.398_199_9e-3;
+    p = p * r + 8.333_452e-3;
+    p = p * r + 4.166_579_6e-2;
+    p = p * r + 1.666_666_5e-1;
+    p = p * r + 0.5;
+    let y = p * r * r + r + 1.0;
+    y * f32::from_bits(((n as i32 + 127) << 23) as u32)
+}
+
+/// Below this |a|, erf is an odd polynomial; above, `1 - exp(q(|a|))`.
+const ERF_SPLIT: f32 = 0.927_734_4;
+
+/// erf(a) for |a| <= ERF_SPLIT (N. Juffa's minimax polynomial, about 1 ulp).
+#[inline(always)]
+fn erf_small(a: f32) -> f32 {
+    let s = a * a;
+    let mut r = -5.967_617e-4;
+    r = r * s + 4.991_194_2e-3;
+    r = r * s - 2.676_813_5e-2;
+    r = r * s + 1.128_199_3e-1;
+    r = r * s - 3.761_253_4e-1;
+    r = r * s + 1.283_791_7e-1;
+    r * a + a
+}
+
+/// `1 - erf(t)` for t > ERF_SPLIT (same source), accurate relative to itself, so that
+/// `1 + erf(-t)` keeps its precision where it is tiny.
+#[inline(always)]
+fn erfc_large(t: f32) -> f32 {
+    let s = t * t;
+    let mut q = -1.728_534_7e-5 * t + 3.831_971_3e-4;
+    let u = -3.883_964_4e-3 * t + 2.425_462_2e-2;
+    q = q * s + u;
+    q = q * t - 1.067_778_8e-1;
+    q = q * t - 6.348_467e-1;
+    q = q * t - 1.287_175_1e-1;
+    q = q * t - t;
+    exp(q)
+}
+
+/// The error function in f32, max error about 1 ulp.
+#[inline(always)]
+#[cfg_attr(not(test), allow(dead_code))]
+pub(crate) fn erf(a: f32) -> f32 {
+    let t = a.abs();
+    let large = (1.0 - erfc_large(t)).copysign(a);
+    let small = erf_small(a);
+    if t > ERF_SPLIT {
+        large
+    } else {
+        small
+    }
+}
+
+/// Exact (erf) GELU: `0.5 x (1 + erf(x / sqrt 2))`, with `1 + erf` formed without
+/// cancellation for negative `x`.
+#[inline(always)]
+pub(crate) fn gelu(x: f32) -> f32 {
+    let a = x * std::f32::consts::FRAC_1_SQRT_2;
+    let t = a.abs();
+    let tail = erfc_large(t);
+    let one_plus_erf = if t <= ERF_SPLIT {
+        1.0 + erf_small(a)
+    } else if a < 0.0 {
+        tail
+    } else {
+        2.0 - tail
+    };
+    0.5 * x * one_plus_erf
+}
+
+/// `1 / (1 + e^-v)` without overflow for any `v`.
+#[inline(always)]
+pub(crate) fn sigmoid(v: f32) -> f32 {
+    let e = exp(-v.abs());
+    let p = 1.0 / (1.0 + e);
+    if v >= 0.0 {
+        p
+    } else {
+        e * p
+    }
+}
+
+/// Applies GELU in place.
+pub(crate) fn gelu_inplace(x: &mut [f32]) {
+    x.iter_mut().for_each(|v| *v = gelu(*v));
+}
+
+/// Applies ReLU in place.
+pub(crate) fn relu_inplace(x: &mut [f32]) {
+    x.iter_mut().for_each(|v| *v = v.max(0.0));
+}
+
+/// Applies the sigmoid in place.
+pub(crate) fn sigmoid_inplace(x: &mut [f32]) {
+    x.iter_mut().for_each(|v| *v = sigmoid(*v));
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn grid(lo: f64, hi: f64, steps: usize) -> impl Iterator<Item = f32> {
+        (0..=steps).map(move |i| (lo + (hi - lo) * i as f64 / steps as f64) as f32)
+    }
+
+    #[test]
+    fn exp_matches_f64() {
+        for x in grid(-87.0, 88.0, 200_001) {
+            let want = (x as f64).exp();
+            let rel = ((exp(x) as f64 - want) / want).abs();
+            assert!(rel < 2e-7, "exp({x}) rel error {rel}");
+        }
+        assert_eq!(exp(f32::NEG_INFINITY), exp(-87.0));
+        assert!(exp(f32::NAN).is_nan());
+    }
+
+    #[test]
+    fn erf_matches_libm_f64() {
+        for x in grid(-7.0, 7.0, 400_001) {
+            let want = libm::erf(x as f64);
+            let err = (erf(x) as f64 - want).abs();
+            assert!(
+                err <= 1.2e-7 * want.abs().max(1e-30) + 1e-45,
+                "erf({x}) error {err}"
+            );
+        }
+        assert_eq!(erf(1e30), 1.0);
+        assert_eq!(erf(-1e30), -1.0);
+        assert_eq!(erf(0.0), 0.0);
+    }
+
+    #[test]
+    fn gelu_matches_f64_definition() {
+        for x in grid(-12.0, 12.0, 100_001) {
+            let xd = x as f64;
+            let want = 0.5 * xd * (1.0 + libm::erf(xd / std::f64::consts::SQRT_2));
+            let err = (gelu(x) as f64 - want).abs();
+            // erf's absolute error (about 2e-8) enters as 0.5 |x| times it; the rest is
+            // rounding of the result.
+            let allowed = 3e-7 * want.abs() + 1.5e-8 * xd.abs();
+            assert!(err <= allowed + 1e-30, "gelu({x}) error {err}");
+        }
+    }
+
+    #[test]
+    fn sigmoid_is_accurate_and_never_overflows() {
+        for x in grid(-100.0, 100.0, 100_001) {
+            let want = 1.0 / (1.0 + (-(x as f64)).exp());
+            let got = sigmoid(x) as f64;
+            assert!(
+                got.is_finite() && (got - want).abs() <= 3e-7 * want + 1e-37,
+                "sigmoid({x})"
+            );
+        }
+        assert_eq!(sigmoid(f32::MAX), 1.0);
+        assert!(sigmoid(-f32::MAX) >= 0.0);
+    }
+
+    #[test]
+    fn inplace_helpers_apply_elementwise() {
+        let mut v = vec![-2.0, -0.0, 0.5, 3.0];
+        relu_inplace(&mut v);
+        assert_eq!(v, [0.0, 0.0, 0.5, 3.0]);
+        let mut g = vec![-1.0f32, 1.0];
+        gelu_inplace(&mut g);
+        assert_eq!(g, [gelu(-1.0), gelu(1.0)]);
+        let mut s = vec![0.0f32];
+        sigmoid_inplace(&mut s);
+        assert_eq!(s, [0.5]);
+    }
+}

@@ -1,0 +1,268 @@
+//! Resampling: bilinear with `align_corners=True` (spec 5 `Up`) and the exact bicubic
+//! positional-embedding resampling of spec 4.4.
+
+use rayon::prelude::*;
+
+use super::Planes;
+
+/// Per output sample of one axis: the two source indices and their weights.
+#[derive(Clone, Copy)]
+struct LinearTap {
+    i0: usize,
+    i1: usize,
+    w0: f32,
+    w1: f32,
+}
+
+/// `align_corners=True` taps from `n_in` to `n_out` samples (coordinates in f64).
+fn linear_taps(n_in: usize, n_out: usize) -> Vec<LinearTap> {
+    let r = if n_out > 1 {
+        (n_in - 1) as f64 / (n_out - 1) as f64
+    } else {
+        0.0
+    };
+    (0..n_out)
+        .map(|o| {
+            let s = r * o as f64;
+            let i0 = (s.floor() as usize).min(n_in - 1);
+            let i1 = (i0 + 1).min(n_in - 1);
+            let lam = s - i0 as f64;
+            LinearTap {
+                i0,
+                i1,
+                w0: (1.0 - lam) as f32,
+                w1: lam as f32,
+            }
+        })
+        .collect()
+}
+
+/// Bilinear resize of one `h x w` plane to `out_h x out_w` with `align_corners=True`
+/// (spec 5 `Up`), f32 values. Empty when any size is 0.
+pub fn upsample_bilinear_align_corners(
+    src: &[f32],
+    h: usize,
+    w: usize,
+    out_h: usize,
+    out_w: usize,
+) -> Vec<f32> {
+    assert_eq!(src.len(), h * w, "plane size");
+    let mut out = vec![0.0; out_h * out_w];
+    if h == 0 || w == 0 {
+        return out;
+    }
+    let (ty, tx) = (linear_taps(h, out_h), linear_taps(w, out_w));
+    resize_plane(src, w, &ty, &tx, &mut out);
+    out
+}
+
+fn resize_plane(src: &[f32], w: usize, ty: &[LinearTap], tx: &[LinearTap], out: &mut [f32]) {
+    for (row, t) in out.chunks_exact_mut(tx.len()).zip(ty) {
+        let (a, b) = (&src[t.i0 * w..][..w], &src[t.i1 * w..][..w]);
+        for (o, s) in row.iter_mut().zip(tx) {
+            let top = s.w0 * a[s.i0] + s.w1 * a[s.i1];
+            let bottom = s.w0 * b[s.i0] + s.w1 * b[s.i1];
+            *o = t.w0 * top + t.w1 * bottom;
+        }
+    }
+}
+
+/// [`upsample_bilinear_align_corners`] of every plane, parallel over planes.
+pub(crate) fn upsample_planes(x: &Planes, out_h: usize, out_w: usize) -> Planes {
+    let (ty, tx) = (linear_taps(x.h, out_h), linear_taps(x.w, out_w));
+    let mut out = vec![0.0; x.c * out_h * out_w];
+    out.par_chunks_mut(out_h * out_w)
+        .zip(x.data.par_chunks(x.h * x.w))
+        .for_each(|(dst, src)| resize_plane(src, x.w, &ty, &tx, dst));
+    Planes::new(x.c, out_h, out_w, out)
+}
+
+/// PyTorch's bicubic kernel with `A = -0.75`, at distance `s`.
+fn cubic(s: f64) -> f64 {
+    const A: f64 = -0.75;
+    let s = s.abs();
+    if s <= 1.0 {
+        ((A + 2.0) * s - (A + 3.0)) * s * s + 1.0
+    } else if s < 2.0 {
+        ((A * s - 5.0 * A) * s + 8.0 * A) * s - 4.0 * A
+    } else {
+        0.0
+    }
+}
+
+/// Bicubic taps of one axis from `g` to `n_out` samples in PyTorch's scale-factor form with
+/// the DINOv2 offset: scale `(n_out + 0.1) / g`, unclamped coordinate, clamped indices.
+fn cubic_taps(g: usize, n_out: usize) -> Vec<([usize; 4], [f64; 4])> {
+    let scale = (n_out as f64 + 0.1) / g as f64;
+    let r = 1.0 / scale;
+    (0..n_out)
+        .map(|o| {
+            let y = (o as f64 + 0.5) * r - 0.5;
+            let i0 = y.floor();
+            let t = y - i0;
+            let idx = |a: f64| (i0 + a).clamp(0.0, (g - 1) as f64) as usize;
+            (
+                [idx(-1.0), idx(0.0), idx(1.0), idx(2.0)],
+                [cubic(t + 1.0), cubic(t), cubic(1.0 - t), cubic(2.0 - t)],
+            )
+        })
+        .collect()
+}
+
+/// Resamples a positional embedding `[1 + g g, d]` (class row, then the `g x g` grid
+/// row-major) to `[1 + hp wp, d]` (spec 4.4). Unchanged when `hp = wp = g`.
+pub(crate) fn bicubic_pos_embed(pos: &[f32], g: usize, d: usize, hp: usize, wp: usize) -> Vec<f32> {
+    assert_eq!(pos.len(), (1 + g * g) * d, "pos_embed size");
+    if hp == g && wp == g {
+        return pos.to_vec();
+    }
+    let (ty, tx) = (cubic_taps(g, hp), cubic_taps(g, wp));
+    let mut out = vec![0.0; (1 + hp * wp) * d];
+    out[..d].copy_from_slice(&pos[..d]);
+    out[d..].par_chunks_mut(d).enumerate().for_each_init(
+        || vec![0.0f64; d],
+        |acc, (n, row)| {
+            let ((iy, wy), (ix, wx)) = (ty[n / wp], tx[n % wp]);
+            acc.fill(0.0);
+            for a in 0..4 {
+                for b in 0..4 {
+                    let w = wy[a] * wx[b];
+                    let src = &pos[(1 + iy[a] * g + ix[b]) * d..][..d];
+                    acc.iter_mut()
+                        .zip(src)
+                        .for_each(|(s, &v)| *s += w * v as f64);
+                }
+            }
+            row.iter_mut()
+                .zip(acc.iter())
+                .for_each(|(o, &s)| *o = s as f32);
+        },
+    );
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::ops::testutil::{assert_close, random};
+
+    #[test]
+    fn bilinear_matches_spec_formula() {
+        for &(h, w, oh, ow) in &[
+            (3, 5, 7, 11),
+            (5, 7, 2, 3),
+            (4, 4, 4, 4),
+            (1, 3, 5, 1),
+            (6, 2, 1, 9),
+        ] {
+            let src = random(h * w, (h * 31 + w) as u64);
+            let got = upsample_bilinear_align_corners(&src, h, w, oh, ow);
+            let axis = |n_in: usize, n_out: usize, o: usize| {
+                let r = if n_out > 1 {
+                    (n_in - 1) as f64 / (n_out - 1) as f64
+                } else {
+                    0.0
+                };
+                let s = r * o as f64;
+                let i0 = (s.floor() as usize).min(n_in - 1);
+                (i0, (i0 + 1).min(n_in - 1), s - i0 as f64)
+            };
+            let mut expected = vec![0.0; oh * ow];
+            for y in 0..oh {
+                let (y0, y1, ly) = axis(h, oh, y);
+                for x in 0..ow {
+                    let (x0, x1, lx) = axis(w, ow, x);
+                    let v = |yy: usize, xx: usize| src[yy * w + xx] as f64;
+                    let e = (1.0 - ly) * ((1.0 - lx) * v(y0, x0) + lx * v(y0, x1))
+                        + ly * ((1.0 - lx) * v(y1, x0) + lx * v(y1, x1));
+                    expected[y * ow + x] = e as f32;
+                }
+            }
+            assert_close(
+                &got,
+                &expected,
+                1e-6,
+                &format!("bilinear {h}x{w}->{oh}x{ow}"),
+            );
+            if (h, w) == (oh, ow) {
+                assert_eq!(got, src, "same size is the identity");
+            }
+        }
+    }
+
+    #[test]
+    fn upsample_planes_resizes_each_plane() {
+        let x = Planes::new(3, 4, 5, random(60, 9));
+        let got = upsample_planes(&x, 7, 9);
+        for c in 0..3 {
+            let one = upsample_bilinear_align_corners(&x.data[c * 20..(c + 1) * 20], 4, 5, 7, 9);
+            assert_eq!(&got.data[c * 63..(c + 1) * 63], &one[..]);
+        }
+    }
+
+    #[test]
+    fn cubic_kernel_partitions_unity() {
+        for t in [0.0, 0.1, 0.5, 0.77] {
+            let sum = cubic(t + 1.0) + cubic(t) + cubic(1.0 - t) + cubic(2.0 - t);
+            assert!((sum - 1.0).abs() < 1e-15);
+        }
+        assert_eq!(cubic(0.0), 1.0);
+        assert_eq!(cubic(1.0), 0.0);
+        assert_eq!(cubic(2.0), 0.0);
+    }
+
+    /// Independent evaluation of spec 4.4, written from its formulas term by term.
+    fn reference(pos: &[f32], g: usize, d: usize, hp: usize, wp: usize) -> Vec<f32> {
+        let k = |s: f64| {
+            let a = -0.75;
+            let s = s.abs();
+            if s <= 1.0 {
+                (a + 2.0) * s.powi(3) - (a + 3.0) * s * s + 1.0
+            } else if s < 2.0 {
+                a * s.powi(3) - 5.0 * a * s * s + 8.0 * a * s - 4.0 * a
+            } else {
+                0.0
+            }
+        };
+        let coord = |o: usize, n: usize| (o as f64 + 0.5) * (g as f64 / (n as f64 + 0.1)) - 0.5;
+        let mut out = pos[..d].to_vec();
+        for oy in 0..hp {
+            for ox in 0..wp {
+                let (y, x) = (coord(oy, hp), coord(ox, wp));
+                for c in 0..d {
+                    let mut s = 0.0;
+                    for a in -1i64..=2 {
+                        for b in -1i64..=2 {
+                            let iy = (y.floor() as i64 + a).clamp(0, g as i64 - 1) as usize;
+                            let ix = (x.floor() as i64 + b).clamp(0, g as i64 - 1) as usize;
+                            let wy = k(y - (y.floor() + a as f64));
+                            let wx = k(x - (x.floor() + b as f64));
+                            s += wy * wx * pos[(1 + iy * g + ix) * d + c] as f64;
+                        }
+                    }
+                    out.push(s as f32);
+                }
+            }
+        }
+        out
+    }
+
+    #[test]
+    fn bicubic_matches_reference_when_shrinking_growing_and_keeping_size() {
+        let (g, d) = (6, 5);
+        let pos = random((1 + g * g) * d, 17);
+        for &(hp, wp) in &[(5, 7), (6, 9), (3, 6), (1, 2), (11, 4)] {
+            let got = bicubic_pos_embed(&pos, g, d, hp, wp);
+            assert_close(
+                &got,
+                &reference(&pos, g, d, hp, wp),
+                1e-6,
+                &format!("bicubic {hp}x{wp}"),
+            );
+        }
+        // An axis of unchanged size is still resampled (R = g / (g + 0.1)).
+        let same_rows = bicubic_pos_embed(&pos, g, d, 6, 7);
+        assert_ne!(&same_rows[d..2 * d], &pos[d..2 * d]);
+        assert_eq!(bicubic_pos_embed(&pos, g, d, g, g), pos);
+    }
+}
