@@ -69,7 +69,8 @@ pub fn load_checkpoint(path: &Path) -> Result<LoadedCheckpoint, Error> {
     let file = weights_file(path)?;
     let bytes = std::fs::read(&file).map_err(|e| Error::io(&file, e))?;
     let sha256 = hex(&Sha256::digest(&bytes));
-    let (format, raw) = if bytes.starts_with(pth::ZIP_MAGIC) || bytes.first() == Some(&0x80) {
+    let (format, raw) = if bytes.starts_with(pth::ZIP_MAGIC) || bytes.starts_with(pth::LEGACY_MAGIC)
+    {
         (FileFormat::TorchZip, pth::read_pth(&bytes, &file)?)
     } else {
         (

@@ -439,10 +439,12 @@ impl<'a> Machine<'a> {
                         }
                     }
                 }
-                other => return Err(PickleError::Refused(format!(
+                other => {
+                    return Err(PickleError::Refused(format!(
                     "pickle opcode {} (0x{other:02x}) at byte {at} is not allowed in a state dict",
                     opcode_name(other)
-                ))),
+                )))
+                }
             }
         }
     }

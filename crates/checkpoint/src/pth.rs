@@ -15,13 +15,17 @@ const WRAPPER_KEYS: &[&str] = &["state_dict", "model"];
 /// The DataParallel / DistributedDataParallel key prefix, removed when every key has it.
 const MODULE_PREFIX: &str = "module.";
 
+/// How a legacy (non-zip) `torch.save` file starts: protocol 2, then LONG1 of 10 bytes (the
+/// magic number 0x1950a86a20f9469cfc6c).
+pub(crate) const LEGACY_MAGIC: &[u8] = b"\x80\x02\x8a\x0a\x6c\xfc\x9c\x46\xf9\x20\x6a\xa8\x50\x19";
+
 /// The first bytes of a zip archive (local file header).
 pub(crate) const ZIP_MAGIC: &[u8] = b"PK\x03\x04";
 
 /// Reads the state dict of a `torch.save` zip archive held in `bytes` (`path` names it in errors).
 pub(crate) fn read_pth(bytes: &[u8], path: &Path) -> Result<RawWeights, Error> {
     if !bytes.starts_with(ZIP_MAGIC) {
-        let reason = if bytes.first() == Some(&0x80) {
+        let reason = if bytes.starts_with(LEGACY_MAGIC) {
             "legacy (pre-1.6, non-zip) torch.save format is not supported; re-save it with \
              torch.save(..., _use_new_zipfile_serialization=True) or any torch >= 1.6"
         } else {
@@ -132,18 +136,19 @@ fn materialize(
         name: torch_dtype,
         elem_size,
     } = r.storage.ty;
-    let dtype =
-        match torch_dtype {
-            "float32" => DType::F32,
-            "float16" => DType::F16,
-            "bfloat16" => DType::BF16,
-            other => return Err(Error::format(
+    let dtype = match torch_dtype {
+        "float32" => DType::F32,
+        "float16" => DType::F16,
+        "bfloat16" => DType::BF16,
+        other => {
+            return Err(Error::format(
                 path,
                 format!(
                     "tensor `{name}` has dtype {other}; accepted are float32, float16 and bfloat16"
                 ),
-            )),
-        };
+            ))
+        }
+    };
     let bad = |reason: String| Error::format(path, format!("tensor `{name}`: {reason}"));
     let numel = r
         .size
