@@ -442,3 +442,156 @@ fn json_equal(a: &Value, b: &Value) -> bool {
         _ => a == b,
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn t(shape: &[usize], start: f32) -> RawTensor {
+        let n = shape.iter().product();
+        RawTensor {
+            shape: shape.to_vec(),
+            dtype: DType::F16,
+            data: (0..n).map(|i| start + i as f32).collect(),
+        }
+    }
+
+    fn whole(key: &str) -> String {
+        match map_key(key) {
+            Some(Target::Whole(s)) => s,
+            _ => panic!("{key} did not map to a whole tensor"),
+        }
+    }
+
+    #[test]
+    fn every_table_row_maps() {
+        let rows = [
+            ("backbone.embeddings.mask_token", "pretrained.mask_token"),
+            (
+                "backbone.embeddings.patch_embeddings.projection.bias",
+                "pretrained.patch_embed.proj.bias",
+            ),
+            (
+                "backbone.encoder.layer.11.layer_scale2.lambda1",
+                "pretrained.blocks.11.ls2.gamma",
+            ),
+            (
+                "backbone.encoder.layer.3.attention.o_proj.weight",
+                "pretrained.blocks.3.attn.proj.weight",
+            ),
+            (
+                "backbone.encoder.layer.3.attention.output.dense.bias",
+                "pretrained.blocks.3.attn.proj.bias",
+            ),
+            (
+                "backbone.encoder.layer.0.mlp.fc2.bias",
+                "pretrained.blocks.0.mlp.fc2.bias",
+            ),
+            (
+                "neck.reassemble_stage.layers.3.resize.weight",
+                "depth_head.resize_layers.3.weight",
+            ),
+            ("neck.convs.2.weight", "depth_head.scratch.layer3_rn.weight"),
+            (
+                "neck.fusion_stage.layers.0.residual_layer1.convolution2.bias",
+                "depth_head.scratch.refinenet4.resConfUnit1.conv2.bias",
+            ),
+            (
+                "neck.fusion_stage.layers.3.projection.weight",
+                "depth_head.scratch.refinenet1.out_conv.weight",
+            ),
+            ("head.conv3.bias", "depth_head.scratch.output_conv2.2.bias"),
+        ];
+        for (hf, original) in rows {
+            assert_eq!(whole(hf), original, "{hf}");
+        }
+        for key in [
+            "neck.reassemble_stage.layers.2.resize.weight", // resize 2 is the identity
+            "neck.convs.4.weight",
+            "neck.convs.0.bias",
+            "neck.fusion_stage.layers.4.projection.weight",
+            "neck.fusion_stage.layers.1.residual_layer3.convolution1.weight",
+            "backbone.encoder.layer.01.norm1.weight",
+            "backbone.encoder.layer.0.mlp.w12.weight",
+            "head.conv4.weight",
+            "backbone.embeddings.register_tokens",
+        ] {
+            assert!(map_key(key).is_none(), "{key} should be unexpected");
+        }
+    }
+
+    #[test]
+    fn qkv_is_concatenated_in_query_key_value_order() {
+        let mut hf = BTreeMap::new();
+        let p = "backbone.encoder.layer.0.attention";
+        hf.insert(format!("{p}.attention.key.weight"), t(&[2, 3], 100.0));
+        hf.insert(format!("{p}.q_proj.weight"), t(&[2, 3], 0.0)); // transformers 5 alias
+        hf.insert(format!("{p}.attention.value.weight"), t(&[2, 3], 200.0));
+        let out = to_original(hf, Path::new("x")).unwrap();
+        let qkv = &out["pretrained.blocks.0.attn.qkv.weight"];
+        assert_eq!(qkv.shape, [6, 3]);
+        assert_eq!(qkv.dtype, DType::F16);
+        let expect: Vec<f32> = (0..6)
+            .map(|i| i as f32)
+            .chain((0..6).map(|i| 100.0 + i as f32))
+            .chain((0..6).map(|i| 200.0 + i as f32))
+            .collect();
+        assert_eq!(qkv.data, expect);
+    }
+
+    #[test]
+    fn missing_or_duplicate_parts_and_unexpected_keys_are_named() {
+        let p = "backbone.encoder.layer.2.attention";
+        let mut hf = BTreeMap::new();
+        hf.insert(format!("{p}.attention.query.bias"), t(&[2], 0.0));
+        hf.insert(format!("{p}.attention.key.bias"), t(&[2], 0.0));
+        let msg = to_original(hf.clone(), Path::new("x"))
+            .unwrap_err()
+            .to_string();
+        assert!(
+            msg.contains("value") && msg.contains("pretrained.blocks.2.attn.qkv.bias"),
+            "{msg}"
+        );
+        hf.insert(format!("{p}.q_proj.bias"), t(&[2], 0.0));
+        let msg = to_original(hf.clone(), Path::new("x"))
+            .unwrap_err()
+            .to_string();
+        assert!(msg.contains("both map"), "{msg}");
+        hf.remove(&format!("{p}.q_proj.bias"));
+        hf.insert(format!("{p}.attention.value.bias"), t(&[3], 0.0));
+        let msg = to_original(hf.clone(), Path::new("x"))
+            .unwrap_err()
+            .to_string();
+        assert!(msg.contains("must agree"), "{msg}");
+        let mut hf = BTreeMap::new();
+        hf.insert(
+            "backbone.embeddings.register_tokens".to_owned(),
+            t(&[1, 4, 2], 0.0),
+        );
+        let msg = to_original(hf, Path::new("x")).unwrap_err().to_string();
+        assert!(
+            msg.contains("unexpected tensor `backbone.embeddings.register_tokens`"),
+            "{msg}"
+        );
+    }
+
+    #[test]
+    fn layout_detection() {
+        let keys = |k: &[&str]| k.iter().map(|s| s.to_string()).collect::<Vec<_>>();
+        let p = Path::new("f");
+        let hf = keys(&["backbone.embeddings.cls_token", "head.conv1.weight"]);
+        assert_eq!(detect_layout(hf.iter(), p).unwrap(), Layout::HuggingFace);
+        let orig = keys(&["pretrained.cls_token", "depth_head.projects.0.weight"]);
+        assert_eq!(detect_layout(orig.iter(), p).unwrap(), Layout::Original);
+        let mixed = keys(&["pretrained.cls_token", "backbone.embeddings.cls_token"]);
+        assert!(detect_layout(mixed.iter(), p)
+            .unwrap_err()
+            .to_string()
+            .contains("mix"));
+        let neither = keys(&["encoder.weight"]);
+        assert!(detect_layout(neither.iter(), p)
+            .unwrap_err()
+            .to_string()
+            .contains("neither"));
+    }
+}

@@ -80,7 +80,44 @@ pub(crate) enum Value {
     Tensor(Rc<TensorRef>),
 }
 
+/// Dropping iteratively: a hostile pickle can nest a million tuples in a megabyte, and the
+/// default recursive drop would overflow the stack.
+impl Drop for Value {
+    fn drop(&mut self) {
+        let mut pending = Vec::new();
+        self.take_children(&mut pending);
+        while let Some(mut v) = pending.pop() {
+            v.take_children(&mut pending);
+        }
+    }
+}
+
 impl Value {
+    /// Moves the children of a container that nothing else references into `out`.
+    fn take_children(&mut self, out: &mut Vec<Value>) {
+        match self {
+            Value::Tuple(items) => {
+                if let Some(items) = Rc::get_mut(items) {
+                    out.append(items);
+                }
+            }
+            Value::List(items) => {
+                if Rc::strong_count(items) == 1 {
+                    out.append(&mut items.borrow_mut());
+                }
+            }
+            Value::Dict(entries) => {
+                if Rc::strong_count(entries) == 1 {
+                    for (k, v) in entries.borrow_mut().drain(..) {
+                        out.push(k);
+                        out.push(v);
+                    }
+                }
+            }
+            _ => {}
+        }
+    }
+
     /// A short Python-like type name for error messages.
     pub(crate) fn kind(&self) -> &'static str {
         match self {
@@ -409,10 +446,10 @@ impl<'a> Machine<'a> {
                 0x93 => {
                     let name = self.pop(at)?;
                     let module = self.pop(at)?;
-                    let (Value::Str(module), Value::Str(name)) = (module, name) else {
+                    let (Value::Str(module), Value::Str(name)) = (&module, &name) else {
                         return malformed(at, "STACK_GLOBAL needs two strings");
                     };
-                    let v = global(&module, &name)?;
+                    let v = global(module, name)?;
                     self.push(v)
                 }
                 b'Q' => {
@@ -551,7 +588,7 @@ fn reduce(at: usize, func: Value, args: Value) -> Result<Value> {
             func.kind()
         )));
     };
-    let Value::Tuple(args) = args else {
+    let Value::Tuple(args) = &args else {
         return malformed(at, "REDUCE arguments must be a tuple");
     };
     match c {
@@ -630,7 +667,7 @@ mod tests {
     #[test]
     fn reads_a_torch_style_state_dict() {
         let v = load(&state_dict_pickle()).unwrap();
-        let Value::Dict(d) = v else {
+        let Value::Dict(d) = &v else {
             panic!("not a dict: {v:?}")
         };
         let d = d.borrow();
@@ -706,6 +743,21 @@ mod tests {
     }
 
     #[test]
+    fn deep_nesting_does_not_overflow_the_stack() {
+        let mut p = vec![0x80, 2, b')'];
+        p.extend(std::iter::repeat_n(0x85u8, 1_000_000)); // TUPLE1, a million times
+        p.extend_from_slice(b"]q\x00h\x00a"); // and a list containing itself
+        p.push(b'.');
+        let v = load(&p).unwrap();
+        assert!(matches!(v, Value::List(_)), "{}", v.kind());
+        drop(v);
+        let mut p = vec![0x80, 2, b')'];
+        p.extend(std::iter::repeat_n(0x85u8, 1_000_000));
+        p.push(b'.');
+        assert!(matches!(load(&p).unwrap(), Value::Tuple(_)));
+    }
+
+    #[test]
     fn long1_and_binint_signs() {
         let v = load(b"\x80\x02\x8a\x02\xff\x7f.").unwrap();
         assert!(matches!(v, Value::Int(32767)), "{v:?}");
@@ -720,7 +772,7 @@ mod tests {
     fn memo_shares_containers_mutated_after_memoizing() {
         // d = {}; memo[0] = d; d["k"] = 1; return (d_from_memo,)
         let v = load(b"\x80\x02}q\x00X\x01\x00\x00\x00kK\x01s0h\x00\x85.").unwrap();
-        let Value::Tuple(t) = v else { panic!() };
+        let Value::Tuple(t) = &v else { panic!() };
         let Value::Dict(d) = &t[0] else { panic!() };
         assert_eq!(d.borrow().len(), 1);
     }

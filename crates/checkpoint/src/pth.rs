@@ -196,8 +196,20 @@ fn materialize(
     let storage = storages
         .get(&r.storage.key)
         .ok_or_else(|| bad("storage vanished".into()))?;
-    let values = dtype.decode_all(storage, little_endian);
-    let data = gather(&values, r.offset, &r.size, &r.stride, numel);
+    // Decode only the elements the view spans: tensors may share one large storage.
+    let data = match last {
+        Some(last) => {
+            let span = &storage[r.offset * elem_size..(last + 1) * elem_size];
+            gather(
+                &dtype.decode_all(span, little_endian),
+                0,
+                &r.size,
+                &r.stride,
+                numel,
+            )
+        }
+        None => Vec::new(),
+    };
     Ok(RawTensor {
         shape: r.size.clone(),
         dtype,
@@ -329,6 +341,118 @@ impl<'a> Archive<'a> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// `torch.save`-style pickle of `{key: tensor}` (protocol 2), optionally inside `{wrapper: ...}`.
+    fn state_dict_pickle(
+        wrapper: Option<&str>,
+        key: &str,
+        storage_type: &str,
+        numel: u8,
+        offset: u8,
+        size: [u8; 2],
+        stride: [u8; 2],
+    ) -> Vec<u8> {
+        let s = |t: &str| {
+            let mut v = vec![b'X'];
+            v.extend_from_slice(&(t.len() as u32).to_le_bytes());
+            v.extend_from_slice(t.as_bytes());
+            v
+        };
+        let mut p = vec![0x80, 2];
+        if let Some(w) = wrapper {
+            p.push(b'}');
+            p.extend(s(w));
+        }
+        p.extend_from_slice(b"ccollections\nOrderedDict\nq\x00)R(");
+        p.extend(s(key));
+        p.extend_from_slice(b"ctorch._utils\n_rebuild_tensor_v2\n((");
+        p.extend(s("storage"));
+        p.extend_from_slice(format!("ctorch\n{storage_type}\n").as_bytes());
+        p.extend(s("0"));
+        p.extend(s("cpu"));
+        p.extend_from_slice(&[b'K', numel, b't', b'Q', b'K', offset]);
+        p.extend_from_slice(&[
+            b'K', size[0], b'K', size[1], 0x86, b'K', stride[0], b'K', stride[1], 0x86,
+        ]);
+        p.extend_from_slice(b"\x89h\x00)RtRu");
+        if wrapper.is_some() {
+            p.push(b's');
+        }
+        p.push(b'.');
+        p
+    }
+
+    /// A zip archive with `archive/data.pkl`, `archive/data/0` and `archive/byteorder`.
+    fn archive(pickle: &[u8], storage: Option<&[u8]>) -> Vec<u8> {
+        use std::io::Write;
+        let mut w = zip::ZipWriter::new(std::io::Cursor::new(Vec::new()));
+        let o = zip::write::SimpleFileOptions::default()
+            .compression_method(zip::CompressionMethod::Stored);
+        w.start_file("archive/data.pkl", o).unwrap();
+        w.write_all(pickle).unwrap();
+        w.start_file("archive/byteorder", o).unwrap();
+        w.write_all(b"little").unwrap();
+        if let Some(data) = storage {
+            w.start_file("archive/data/0", o).unwrap();
+            w.write_all(data).unwrap();
+        }
+        w.finish().unwrap().into_inner()
+    }
+
+    fn f32_bytes(n: usize) -> Vec<u8> {
+        (0..n)
+            .flat_map(|i| (i as f32 * 0.5).to_le_bytes())
+            .collect()
+    }
+
+    fn err(bytes: &[u8]) -> String {
+        read_pth(bytes, Path::new("t.pth")).unwrap_err().to_string()
+    }
+
+    #[test]
+    fn strided_view_with_offset_in_a_wrapper() {
+        let p = state_dict_pickle(
+            Some("state_dict"),
+            "module.w",
+            "FloatStorage",
+            7,
+            1,
+            [2, 3],
+            [1, 2],
+        );
+        let w = read_pth(&archive(&p, Some(&f32_bytes(7))), Path::new("t.pth")).unwrap();
+        let t = &w.tensors["w"];
+        assert_eq!(
+            (t.shape.as_slice(), t.dtype),
+            (&[2usize, 3][..], DType::F32)
+        );
+        // element (r, c) = storage[1 + r + 2c] = (1 + r + 2c) / 2
+        assert_eq!(t.data, [0.5, 1.5, 2.5, 1.0, 2.0, 3.0]);
+    }
+
+    #[test]
+    fn bad_views_and_storages_are_named_errors() {
+        let past = state_dict_pickle(None, "w", "FloatStorage", 7, 2, [2, 3], [1, 2]);
+        let m = err(&archive(&past, Some(&f32_bytes(7))));
+        assert!(
+            m.contains("`w`") && m.contains("reach past its storage of 7 elements"),
+            "{m}"
+        );
+        let ok = state_dict_pickle(None, "w", "FloatStorage", 7, 1, [2, 3], [1, 2]);
+        let m = err(&archive(&ok, Some(&f32_bytes(6))));
+        assert!(m.contains("archive/data/0 has 24 bytes"), "{m}");
+        let m = err(&archive(&ok, None));
+        assert!(m.contains("zip record archive/data/0"), "{m}");
+        let long = state_dict_pickle(None, "w", "LongStorage", 7, 1, [2, 3], [1, 2]);
+        let m = err(&archive(&long, Some(&[0u8; 56])));
+        assert!(m.contains("tensor `w` has dtype int64"), "{m}");
+        let m = err(&[
+            0x80, 2, 0x8a, 0x0a, 0x6c, 0xfc, 0x9c, 0x46, 0xf9, 0x20, 0x6a, 0xa8, 0x50, 0x19,
+        ]);
+        assert!(m.contains("legacy"), "{m}");
+        let m = err(b"{\"not\": \"a checkpoint\"}");
+        assert!(m.contains("no zip signature"), "{m}");
+    }
 
     #[test]
     fn gather_matches_naive_strided_indexing() {
