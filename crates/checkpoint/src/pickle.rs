@@ -101,17 +101,13 @@ impl Value {
                     out.append(items);
                 }
             }
-            Value::List(items) => {
-                if Rc::strong_count(items) == 1 {
-                    out.append(&mut items.borrow_mut());
-                }
+            Value::List(items) if Rc::strong_count(items) == 1 => {
+                out.append(&mut items.borrow_mut());
             }
-            Value::Dict(entries) => {
-                if Rc::strong_count(entries) == 1 {
-                    for (k, v) in entries.borrow_mut().drain(..) {
-                        out.push(k);
-                        out.push(v);
-                    }
+            Value::Dict(entries) if Rc::strong_count(entries) == 1 => {
+                for (k, v) in entries.borrow_mut().drain(..) {
+                    out.push(k);
+                    out.push(v);
                 }
             }
             _ => {}
