@@ -1,0 +1,140 @@
+//! Image decoding to RGB in [0, 1] (spec/pipeline.md 1.1).
+
+use std::io::Cursor;
+use std::path::Path;
+
+use image::{DynamicImage, ImageDecoder, ImageReader, Limits};
+
+use crate::Error;
+
+/// Largest image accepted, in pixels (about 8660 x 5773). The decoded f64 RGB alone takes
+/// 24 bytes per pixel, so this bounds one frame's image to about 1.2 GB; a header claiming
+/// more is rejected before any pixel is decoded (decompression bombs).
+pub const MAX_PIXELS: u64 = 50_000_000;
+
+/// Bytes the decoder itself may allocate (the 16-bit RGBA of [`MAX_PIXELS`] is 400 MB).
+const MAX_DECODER_ALLOC: u64 = 512 << 20;
+
+/// An image as read, in the pixel order stored in the file (EXIF orientation ignored).
+#[derive(Debug, Clone, PartialEq)]
+pub struct DecodedImage {
+    /// Width W in pixels (>= 1).
+    pub width: usize,
+    /// Height H in pixels (>= 1).
+    pub height: usize,
+    /// H * W * 3 interleaved RGB in [0, 1]: 8-bit samples / 255, 16-bit samples / 65535,
+    /// grey replicated, alpha dropped, palettes expanded, low bit depths expanded to 8 bits.
+    pub rgb: Vec<f64>,
+    /// H * W * 3 interleaved 8-bit RGB (16-bit samples as round(v / 257)), for point clouds.
+    pub rgb8: Vec<u8>,
+    /// `Some(o)` when the file carries an EXIF orientation `o` other than 1 (the frame gets
+    /// the warning `exif_orientation_ignored`); `None` without one or when it is 1.
+    pub exif_orientation: Option<u32>,
+}
+
+/// Reads and decodes the image at `path`; the format is recognised from the content.
+pub fn read_image(path: &Path) -> Result<DecodedImage, Error> {
+    let name = path.display().to_string();
+    let bytes = std::fs::read(path).map_err(|e| Error::io(&name, e))?;
+    decode_image(&bytes, &name)
+}
+
+/// Decodes an encoded PNG or JPEG; `name` is used in error messages.
+pub fn decode_image(bytes: &[u8], name: &str) -> Result<DecodedImage, Error> {
+    let fail = |reason: String| Error::Image {
+        file: name.to_string(),
+        reason,
+    };
+    let reader = ImageReader::new(Cursor::new(bytes))
+        .with_guessed_format()
+        .map_err(|e| fail(format!("cannot read: {e}")))?;
+    if reader.format().is_none() {
+        return Err(fail("not a supported image format (PNG or JPEG)".into()));
+    }
+    let mut decoder = reader
+        .into_decoder()
+        .map_err(|e| fail(format!("cannot decode: {e}")))?;
+    let (width, height) = decoder.dimensions();
+    check_dimensions(width, height).map_err(fail)?;
+    let mut limits = Limits::default();
+    limits.max_alloc = Some(MAX_DECODER_ALLOC);
+    decoder
+        .set_limits(limits)
+        .map_err(|e| fail(format!("cannot decode: {e}")))?;
+    // An unreadable orientation tag is ignored like the orientation itself.
+    let exif_orientation = decoder
+        .orientation()
+        .ok()
+        .map(|o| u32::from(o.to_exif()))
+        .filter(|&o| o != 1);
+    let image =
+        DynamicImage::from_decoder(decoder).map_err(|e| fail(format!("cannot decode: {e}")))?;
+    let (rgb, rgb8) = to_rgb(&image).map_err(fail)?;
+    Ok(DecodedImage {
+        width: width as usize,
+        height: height as usize,
+        rgb,
+        rgb8,
+        exif_orientation,
+    })
+}
+
+/// Rejects empty images and images above [`MAX_PIXELS`].
+fn check_dimensions(width: u32, height: u32) -> Result<(), String> {
+    if width == 0 || height == 0 {
+        return Err(format!("image has size {width}x{height}"));
+    }
+    if u64::from(width) * u64::from(height) > MAX_PIXELS {
+        return Err(format!(
+            "image of {width}x{height} pixels exceeds the limit of {MAX_PIXELS} pixels"
+        ));
+    }
+    Ok(())
+}
+
+/// Converts a decoded image to ([0, 1] f64 RGB, 8-bit RGB), both interleaved H x W x 3.
+fn to_rgb(image: &DynamicImage) -> Result<(Vec<f64>, Vec<u8>), String> {
+    match image {
+        DynamicImage::ImageLuma8(i) => Ok(expand8(i.as_raw(), 1)),
+        DynamicImage::ImageLumaA8(i) => Ok(expand8(i.as_raw(), 2)),
+        DynamicImage::ImageRgb8(i) => Ok(expand8(i.as_raw(), 3)),
+        DynamicImage::ImageRgba8(i) => Ok(expand8(i.as_raw(), 4)),
+        DynamicImage::ImageLuma16(i) => Ok(expand16(i.as_raw(), 1)),
+        DynamicImage::ImageLumaA16(i) => Ok(expand16(i.as_raw(), 2)),
+        DynamicImage::ImageRgb16(i) => Ok(expand16(i.as_raw(), 3)),
+        DynamicImage::ImageRgba16(i) => Ok(expand16(i.as_raw(), 4)),
+        other => Err(format!("unsupported pixel type {:?}", other.color())),
+    }
+}
+
+/// Expands pixels of `channels` 8-bit samples (grey, grey+alpha, RGB, RGBA) to RGB.
+fn expand8(samples: &[u8], channels: usize) -> (Vec<f64>, Vec<u8>) {
+    let rgb8 = to_rgb_samples(samples, channels);
+    let rgb = rgb8.iter().map(|&s| f64::from(s) / 255.0).collect();
+    (rgb, rgb8)
+}
+
+/// Expands pixels of `channels` 16-bit samples to RGB, keeping the full precision.
+fn expand16(samples: &[u16], channels: usize) -> (Vec<f64>, Vec<u8>) {
+    let rgb16 = to_rgb_samples(samples, channels);
+    let rgb = rgb16.iter().map(|&s| f64::from(s) / 65535.0).collect();
+    // round(v / 257) in integers: (v + 128) / 257 never exceeds 255 for v <= 65535.
+    let rgb8 = rgb16
+        .iter()
+        .map(|&s| ((u32::from(s) + 128) / 257) as u8)
+        .collect();
+    (rgb, rgb8)
+}
+
+/// Keeps the colour of each pixel as three samples: grey replicated, alpha dropped.
+fn to_rgb_samples<T: Copy>(samples: &[T], channels: usize) -> Vec<T> {
+    let mut out = Vec::with_capacity(samples.len() / channels * 3);
+    for pixel in samples.chunks_exact(channels) {
+        if channels < 3 {
+            out.extend_from_slice(&[pixel[0]; 3]);
+        } else {
+            out.extend_from_slice(&pixel[..3]);
+        }
+    }
+    out
+}
