@@ -10,6 +10,7 @@ Reads ../shared/fixtures/tiny/ (beside the repository) and writes fixtures/check
   tiny_wrapped_bf16.pth {"model": {"module." + key: bfloat16 tensor}, "epoch": 7, "best": 0.5}
   tiny_views_f16.pth    every tensor a view into ONE shared float16 storage (offsets > 0),
                         2-D and 4-D tensors transposed (non-contiguous strides)
+  tiny_legacy_f16.pth   the legacy (pre-1.6) non-zip format, float16, {"state_dict": ...}
   tiny_hf/              DepthAnythingForDepthEstimation.save_pretrained of the tiny model
                         (config.json + model.safetensors, transformers layout, float32)
   relative_hf/          the same for the tiny relative model (float16)
@@ -181,11 +182,15 @@ def main():
     views = views_state_dict(sd, torch.float16)
     assert not views["pretrained.blocks.0.attn.qkv.weight"].is_contiguous()
     pv = save(views, "tiny_views_f16.pth")
+    legacy = {"state_dict": collections.OrderedDict((k, v.half()) for k, v in sd.items())}
+    pl = os.path.join(OUT, "tiny_legacy_f16.pth")
+    torch.save(legacy, pl, _use_new_zipfile_serialization=False)
+    print(f"{os.path.relpath(pl, ROOT)}: {os.path.getsize(pl)} bytes")
     # Reload with torch itself: every tensor equals the safetensors original exactly.
-    for path, unwrap in ((p, None), (p16, None), (pw, "model"), (pv, None)):
+    for path, unwrap in ((p, None), (p16, None), (pw, "model"), (pv, None), (pl, "state_dict")):
         got = torch.load(path, weights_only=True)
         if unwrap:
-            got = {k[len("module."):]: v for k, v in got[unwrap].items()}
+            got = {k.removeprefix("module."): v for k, v in got[unwrap].items()}
         assert set(got) == set(sd), path
         for k, v in sd.items():
             assert torch.equal(got[k].float(), v), (path, k)

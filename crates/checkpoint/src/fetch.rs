@@ -25,8 +25,8 @@ pub struct FetchOptions {
     pub sha256: Option<String>,
     /// Cache directory; `None` = [`default_cache_dir`].
     pub cache_dir: Option<PathBuf>,
-    /// Show a progress bar (only drawn when stderr is a terminal).
-    pub progress: bool,
+    /// No progress bar. Without it, a bar is drawn on stderr when stderr is a terminal.
+    pub quiet: bool,
 }
 
 /// A file available locally.
@@ -146,7 +146,7 @@ pub fn fetch(url: &str, opts: &FetchOptions) -> Result<Fetched, Error> {
         .suffix(".part")
         .tempfile_in(dir)
         .map_err(|e| Error::io(dir, e))?;
-    let bar = progress_bar(opts.progress, length);
+    let bar = progress_bar(!opts.quiet, length);
     let mut hasher = Sha256::new();
     let mut received: u64 = 0;
     let mut buf = vec![0u8; 1 << 16];

@@ -20,8 +20,10 @@ const FOLDER_WEIGHTS: &[&str] = &["model.safetensors", "pytorch_model.bin"];
 pub enum FileFormat {
     /// safetensors.
     Safetensors,
-    /// A `torch.save` zip archive (`.pth`, `.pt`, `pytorch_model.bin`).
+    /// A `torch.save` zip archive (`.pth`, `.pt`, `pytorch_model.bin`), torch >= 1.6.
     TorchZip,
+    /// The legacy `torch.save` format (back-to-back pickles), torch < 1.6.
+    TorchLegacy,
 }
 
 /// A checkpoint decoded and mapped to the original DAV2 layout.
@@ -69,14 +71,16 @@ pub fn load_checkpoint(path: &Path) -> Result<LoadedCheckpoint, Error> {
     let file = weights_file(path)?;
     let bytes = std::fs::read(&file).map_err(|e| Error::io(&file, e))?;
     let sha256 = hex(&Sha256::digest(&bytes));
-    let (format, raw) = if bytes.starts_with(pth::ZIP_MAGIC) || bytes.starts_with(pth::LEGACY_MAGIC)
-    {
-        (FileFormat::TorchZip, pth::read_pth(&bytes, &file)?)
+    let format = if bytes.starts_with(pth::ZIP_MAGIC) {
+        FileFormat::TorchZip
+    } else if bytes.starts_with(pth::LEGACY_MAGIC) {
+        FileFormat::TorchLegacy
     } else {
-        (
-            FileFormat::Safetensors,
-            safetensors_file::read(&bytes, &file)?,
-        )
+        FileFormat::Safetensors
+    };
+    let raw = match format {
+        FileFormat::Safetensors => safetensors_file::read(&bytes, &file)?,
+        FileFormat::TorchZip | FileFormat::TorchLegacy => pth::read_pth(&bytes, &file)?,
     };
     drop(bytes);
     let layout = hf::detect_layout(raw.tensors.keys(), &file)?;

@@ -6,7 +6,7 @@
 //! against the bytes left before anything is allocated.
 
 use std::cell::RefCell;
-use std::collections::HashMap;
+use std::collections::{BTreeMap, HashMap};
 use std::rc::Rc;
 
 /// A storage element type named by a `torch.<Name>Storage` global: torch's dtype name
@@ -66,9 +66,9 @@ type List = Rc<RefCell<Vec<Value>>>;
 #[derive(Clone, Debug)]
 pub(crate) enum Value {
     None,
-    // Booleans and floats occur (requires_grad, optimizer settings) but never matter.
-    Bool,
+    Bool(bool),
     Int(i64),
+    // Floats occur (optimizer settings, metrics) but never matter.
     Float,
     Str(String),
     Tuple(Rc<Vec<Value>>),
@@ -118,7 +118,7 @@ impl Value {
     pub(crate) fn kind(&self) -> &'static str {
         match self {
             Value::None => "None",
-            Value::Bool => "bool",
+            Value::Bool(_) => "bool",
             Value::Int(_) => "int",
             Value::Float => "float",
             Value::Str(_) => "str",
@@ -159,6 +159,18 @@ struct Machine<'a> {
     pos: usize,
     stack: Vec<Slot>,
     memo: HashMap<u32, Value>,
+    /// Every storage record seen, by key.
+    storages: BTreeMap<String, StorageType>,
+}
+
+/// The result of one pickle.
+pub(crate) struct Pickle {
+    /// The unpickled object.
+    pub value: Value,
+    /// Bytes the pickle occupied (up to and including STOP).
+    pub used: usize,
+    /// Storage element types by key, for every storage record the pickle holds.
+    pub storages: BTreeMap<String, StorageType>,
 }
 
 impl<'a> Machine<'a> {
@@ -320,7 +332,8 @@ impl<'a> Machine<'a> {
                 b']' => self.push(Value::List(Rc::default())),
                 b')' => self.push(Value::Tuple(Rc::default())),
                 b'N' => self.push(Value::None),
-                0x88 | 0x89 => self.push(Value::Bool),
+                0x88 => self.push(Value::Bool(true)),
+                0x89 => self.push(Value::Bool(false)),
                 b'K' => {
                     let v = self.u8()?;
                     self.push(Value::Int(v.into()))
@@ -451,6 +464,9 @@ impl<'a> Machine<'a> {
                 b'Q' => {
                     let pid = self.pop(at)?;
                     let v = persistent_storage(at, pid)?;
+                    if let Value::PersistentStorage(s) = &v {
+                        self.storages.insert(s.key.clone(), s.ty);
+                    }
                     self.push(v)
                 }
                 b'R' => {
@@ -552,7 +568,8 @@ fn as_usizes(at: usize, v: &Value, what: &str) -> Result<Vec<usize>> {
     }
 }
 
-/// BINPERSID: `('storage', <storage type>, key, location, numel)` as `torch.save` writes it.
+/// BINPERSID: `('storage', <storage type>, key, location, numel)` as `torch.save` writes it
+/// in zip archives; the legacy format appends a view-metadata slot that must be `None`.
 fn persistent_storage(at: usize, pid: Value) -> Result<Value> {
     let Value::Tuple(t) = &pid else {
         return malformed(
@@ -560,7 +577,11 @@ fn persistent_storage(at: usize, pid: Value) -> Result<Value> {
             format!("persistent id must be a tuple, found {}", pid.kind()),
         );
     };
-    match t.as_slice() {
+    let record = match t.as_slice() {
+        [record @ .., Value::None] if record.len() == 5 => record,
+        record => record,
+    };
+    match record {
         [Value::Str(tag), Value::Storage(ty), Value::Str(key), Value::Str(_location), numel]
             if tag == "storage" =>
         {
@@ -634,20 +655,31 @@ fn reduce(at: usize, func: Value, args: Value) -> Result<Value> {
     }
 }
 
-/// Runs a pickle and returns its result value.
-pub(crate) fn load(bytes: &[u8]) -> std::result::Result<Value, PickleError> {
+/// Runs the pickle at the start of `bytes`; returns its value and the number of bytes it
+/// used (the legacy torch format writes several pickles back to back).
+pub(crate) fn load_prefix(bytes: &[u8]) -> std::result::Result<Pickle, PickleError> {
     let mut m = Machine {
         bytes,
         pos: 0,
         stack: Vec::new(),
         memo: HashMap::new(),
+        storages: BTreeMap::new(),
     };
-    m.run()
+    let value = m.run()?;
+    Ok(Pickle {
+        value,
+        used: m.pos,
+        storages: std::mem::take(&mut m.storages),
+    })
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    fn load(bytes: &[u8]) -> std::result::Result<Value, PickleError> {
+        load_prefix(bytes).map(|p| p.value)
+    }
 
     /// A state dict `{"a.w": tensor(storage "0", offset 1, size (2, 3), stride (1, 2))}`
     /// written the way `torch.save` (protocol 2) writes it.

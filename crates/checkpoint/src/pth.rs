@@ -22,17 +22,26 @@ pub(crate) const LEGACY_MAGIC: &[u8] = b"\x80\x02\x8a\x0a\x6c\xfc\x9c\x46\xf9\x2
 /// The first bytes of a zip archive (local file header).
 pub(crate) const ZIP_MAGIC: &[u8] = b"PK\x03\x04";
 
-/// Reads the state dict of a `torch.save` zip archive held in `bytes` (`path` names it in errors).
+/// Reads the state dict of a `torch.save` file held in `bytes` (`path` names it in errors):
+/// a zip archive (torch >= 1.6) or the legacy format of back-to-back pickles.
 pub(crate) fn read_pth(bytes: &[u8], path: &Path) -> Result<RawWeights, Error> {
-    if !bytes.starts_with(ZIP_MAGIC) {
-        let reason = if bytes.starts_with(LEGACY_MAGIC) {
-            "legacy (pre-1.6, non-zip) torch.save format is not supported; re-save it with \
-             torch.save(..., _use_new_zipfile_serialization=True) or any torch >= 1.6"
-        } else {
-            "not a PyTorch zip checkpoint (no zip signature)"
-        };
-        return Err(Error::format(path, reason));
-    }
+    let tensors = if bytes.starts_with(ZIP_MAGIC) {
+        read_zip(bytes, path)?
+    } else if bytes.starts_with(LEGACY_MAGIC) {
+        read_legacy(bytes, path)?
+    } else {
+        return Err(Error::format(
+            path,
+            "not a PyTorch checkpoint (neither a zip archive nor the legacy torch.save format)",
+        ));
+    };
+    Ok(RawWeights {
+        tensors,
+        metadata: BTreeMap::new(),
+    })
+}
+
+fn read_zip(bytes: &[u8], path: &Path) -> Result<BTreeMap<String, RawTensor>, Error> {
     let mut archive = Archive::open(bytes, path)?;
     let pickle_bytes = archive.read(&format!("{}data.pkl", archive.prefix))?;
     let little_endian = match archive.read_optional(&format!("{}byteorder", archive.prefix))? {
@@ -46,24 +55,129 @@ pub(crate) fn read_pth(bytes: &[u8], path: &Path) -> Result<RawWeights, Error> {
             ))
         }
     };
-    let root = pickle::load(&pickle_bytes).map_err(|e| match e {
-        PickleError::Malformed(m) => Error::format(path, format!("data.pkl: {m}")),
-        PickleError::Refused(m) => Error::Unsafe {
-            path: path.to_owned(),
-            reason: format!("data.pkl: {m}"),
-        },
-    })?;
+    let root = run_pickle(&pickle_bytes, path, "data.pkl")?.value;
     let refs = strip_module_prefix(find_state_dict(&root, path)?);
-    let mut tensors = BTreeMap::new();
     let mut storages: BTreeMap<String, Vec<u8>> = BTreeMap::new();
+    let mut tensors = BTreeMap::new();
     for (name, r) in refs {
-        let t = materialize(&mut archive, &mut storages, &name, &r, little_endian)?;
+        let record = format!("{}data/{}", archive.prefix, r.storage.key);
+        if !storages.contains_key(&r.storage.key) {
+            storages.insert(r.storage.key.clone(), archive.read(&record)?);
+        }
+        let storage = storages
+            .get(&r.storage.key)
+            .map(Vec::as_slice)
+            .unwrap_or(&[]);
+        let t = materialize(storage, &record, &name, &r, little_endian, path)?;
         tensors.insert(name, t);
     }
-    Ok(RawWeights {
-        tensors,
-        metadata: BTreeMap::new(),
-    })
+    Ok(tensors)
+}
+
+/// The legacy format: magic number, protocol version, system info, the object, the list of
+/// storage keys, then each storage as an 8-byte element count and its raw bytes.
+fn read_legacy(bytes: &[u8], path: &Path) -> Result<BTreeMap<String, RawTensor>, Error> {
+    let mut pos = LEGACY_MAGIC.len();
+    if bytes.get(pos) != Some(&b'.') {
+        return Err(Error::format(
+            path,
+            "legacy torch.save: malformed magic number",
+        ));
+    }
+    pos += 1;
+    let next = |what: &str, pos: &mut usize| -> Result<pickle::Pickle, Error> {
+        let p = run_pickle(bytes.get(*pos..).unwrap_or(&[]), path, what)?;
+        *pos += p.used;
+        Ok(p)
+    };
+    let version = next("protocol version", &mut pos)?;
+    if !matches!(version.value, Value::Int(1001)) {
+        return Err(Error::format(
+            path,
+            "legacy torch.save: protocol version is not 1001",
+        ));
+    }
+    let sys_info = next("system info", &mut pos)?;
+    let little_endian = match &sys_info.value {
+        Value::Dict(d) => !d.borrow().iter().any(
+            |(k, v)| matches!((k, v), (Value::Str(k), Value::Bool(false)) if k == "little_endian"),
+        ),
+        _ => true,
+    };
+    let object = next("the pickled object", &mut pos)?;
+    let refs = strip_module_prefix(find_state_dict(&object.value, path)?);
+    let keys = next("storage keys", &mut pos)?;
+    let Value::List(keys) = &keys.value else {
+        return Err(Error::format(
+            path,
+            "legacy torch.save: storage keys are not a list",
+        ));
+    };
+    // Walk the storages in file order; each one's element size comes from its record.
+    let mut storages: BTreeMap<String, &[u8]> = BTreeMap::new();
+    for key in keys.borrow().iter() {
+        let Value::Str(key) = key else {
+            return Err(Error::format(
+                path,
+                "legacy torch.save: a storage key is not a string",
+            ));
+        };
+        let Some(ty) = object.storages.get(key) else {
+            return Err(Error::format(
+                path,
+                format!("legacy torch.save: storage {key} has no record"),
+            ));
+        };
+        let truncated = || {
+            Error::format(
+                path,
+                format!("legacy torch.save: storage {key} is truncated"),
+            )
+        };
+        let head = bytes.get(pos..pos + 8).ok_or_else(truncated)?;
+        let mut count = [0u8; 8];
+        count.copy_from_slice(head);
+        let count = if little_endian {
+            u64::from_le_bytes(count)
+        } else {
+            u64::from_be_bytes(count)
+        };
+        let len = usize::try_from(count)
+            .ok()
+            .and_then(|c| c.checked_mul(ty.elem_size))
+            .ok_or_else(truncated)?;
+        let data = bytes
+            .get(pos + 8..)
+            .and_then(|b| b.get(..len))
+            .ok_or_else(truncated)?;
+        pos += 8 + len;
+        storages.insert(key.clone(), data);
+    }
+    let mut tensors = BTreeMap::new();
+    for (name, r) in refs {
+        let record = format!("storage {}", r.storage.key);
+        let storage = storages.get(&r.storage.key).copied().ok_or_else(|| {
+            Error::format(
+                path,
+                format!("tensor `{name}`: {record} is not in the file"),
+            )
+        })?;
+        let t = materialize(storage, &record, &name, &r, little_endian, path)?;
+        tensors.insert(name, t);
+    }
+    Ok(tensors)
+}
+
+/// Runs one pickle; refusals become [`Error::Unsafe`]. `what` names it in errors.
+fn run_pickle(bytes: &[u8], path: &Path, what: &str) -> Result<pickle::Pickle, Error> {
+    match pickle::load_prefix(bytes) {
+        Ok(p) => Ok(p),
+        Err(PickleError::Malformed(m)) => Err(Error::format(path, format!("{what}: {m}"))),
+        Err(PickleError::Refused(m)) => Err(Error::Unsafe {
+            path: path.to_owned(),
+            reason: format!("{what}: {m}"),
+        }),
+    }
 }
 
 /// Finds the dict of tensors: the root itself, or the value of a wrapper key (one or two levels).
@@ -123,15 +237,16 @@ fn strip_module_prefix(mut entries: Vec<(String, TensorRef)>) -> Vec<(String, Te
     entries
 }
 
-/// Gathers a tensor's values from its storage, checking offset, sizes and strides first.
+/// Gathers a tensor's values from its storage bytes (`record` names them in errors),
+/// checking the storage length, offset, sizes and strides first.
 fn materialize(
-    archive: &mut Archive,
-    storages: &mut BTreeMap<String, Vec<u8>>,
+    storage: &[u8],
+    record: &str,
     name: &str,
     r: &TensorRef,
     little_endian: bool,
+    path: &Path,
 ) -> Result<RawTensor, Error> {
-    let path = archive.path;
     let StorageType {
         name: torch_dtype,
         elem_size,
@@ -177,25 +292,16 @@ fn materialize(
             }
         }
     }
-    if !storages.contains_key(&r.storage.key) {
-        let entry = format!("{}data/{}", archive.prefix, r.storage.key);
-        let bytes = archive.read(&entry)?;
-        let expected = r.storage.numel.checked_mul(elem_size);
-        if expected != Some(bytes.len()) {
-            return Err(Error::format(
-                path,
-                format!(
-                    "storage {entry} has {} bytes, its record says {} elements of {elem_size} bytes",
-                    bytes.len(),
-                    r.storage.numel
-                ),
-            ));
-        }
-        storages.insert(r.storage.key.clone(), bytes);
+    if r.storage.numel.checked_mul(elem_size) != Some(storage.len()) {
+        return Err(Error::format(
+            path,
+            format!(
+                "{record} has {} bytes, its record says {} elements of {elem_size} bytes",
+                storage.len(),
+                r.storage.numel
+            ),
+        ));
     }
-    let storage = storages
-        .get(&r.storage.key)
-        .ok_or_else(|| bad("storage vanished".into()))?;
     // Decode only the elements the view spans: tensors may share one large storage.
     let data = match last {
         Some(last) => {
@@ -446,12 +552,13 @@ mod tests {
         let long = state_dict_pickle(None, "w", "LongStorage", 7, 1, [2, 3], [1, 2]);
         let m = err(&archive(&long, Some(&[0u8; 56])));
         assert!(m.contains("tensor `w` has dtype int64"), "{m}");
-        let m = err(&[
-            0x80, 2, 0x8a, 0x0a, 0x6c, 0xfc, 0x9c, 0x46, 0xf9, 0x20, 0x6a, 0xa8, 0x50, 0x19,
-        ]);
-        assert!(m.contains("legacy"), "{m}");
+        let m = err(LEGACY_MAGIC);
+        assert!(
+            m.contains("legacy torch.save: malformed magic number"),
+            "{m}"
+        );
         let m = err(b"{\"not\": \"a checkpoint\"}");
-        assert!(m.contains("no zip signature"), "{m}");
+        assert!(m.contains("neither a zip archive nor the legacy"), "{m}");
     }
 
     #[test]

@@ -75,7 +75,7 @@ fn opts(cache: &Path, sha256: Option<String>) -> FetchOptions {
     FetchOptions {
         sha256,
         cache_dir: Some(cache.to_owned()),
-        progress: false,
+        quiet: true,
     }
 }
 

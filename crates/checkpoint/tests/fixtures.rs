@@ -105,14 +105,15 @@ fn reference_model(dir: &str) -> DepthModel {
 fn pth_fixtures_decode_exactly_and_run_identically() {
     let reference = reference_model("");
     let cases = [
-        ("tiny_f32.pth", DType::F32),
-        ("tiny_f16.pth", DType::F16),
-        ("tiny_wrapped_bf16.pth", DType::BF16),
-        ("tiny_views_f16.pth", DType::F16),
+        ("tiny_f32.pth", DType::F32, FileFormat::TorchZip),
+        ("tiny_f16.pth", DType::F16, FileFormat::TorchZip),
+        ("tiny_wrapped_bf16.pth", DType::BF16, FileFormat::TorchZip),
+        ("tiny_views_f16.pth", DType::F16, FileFormat::TorchZip),
+        ("tiny_legacy_f16.pth", DType::F16, FileFormat::TorchLegacy),
     ];
-    for (file, dtype) in cases {
+    for (file, dtype, format) in cases {
         let ckpt = load_checkpoint(&ours(file)).unwrap();
-        assert_eq!(ckpt.format, FileFormat::TorchZip, "{file}");
+        assert_eq!(ckpt.format, format, "{file}");
         assert_eq!(ckpt.layout, Layout::Original, "{file}");
         assert_eq!(
             ckpt.weights
@@ -289,6 +290,21 @@ fn malicious_pickles_are_refused_by_name() {
             }
             other => panic!("{file}: expected a refusal, got {other:?}"),
         }
+    }
+}
+
+#[test]
+fn truncated_legacy_files_are_errors() {
+    let bytes = std::fs::read(ours("tiny_legacy_f16.pth")).unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("cut.pth");
+    let n = bytes.len();
+    for cut in (0..4096).chain((4096..n).step_by(4999)).chain(n - 64..n) {
+        std::fs::write(&path, &bytes[..cut]).unwrap();
+        assert!(
+            load_checkpoint(&path).is_err(),
+            "a file cut at {cut} of {n} bytes was accepted"
+        );
     }
 }
 
