@@ -11,9 +11,11 @@ Reads ../shared/fixtures/tiny/ (beside the repository) and writes fixtures/check
   tiny_views_f16.pth    every tensor a view into ONE shared float16 storage (offsets > 0),
                         2-D and 4-D tensors transposed (non-contiguous strides)
   tiny_legacy_f16.pth   the legacy (pre-1.6) non-zip format, float16, {"state_dict": ...}
+                        (its storage keys are object ids: this file differs between runs)
   tiny_hf/              DepthAnythingForDepthEstimation.save_pretrained of the tiny model
                         (config.json + model.safetensors, transformers layout, float32)
   relative_hf/          the same for the tiny relative model (float16)
+  relative_hf_bin/      that folder's weights as pytorch_model.bin (torch.save, HF keys) + config.json
   evil_os_system.pth    torch.save of an object whose __reduce__ is os.system
   evil_eval.pth         torch.save of a state dict holding a reduce of builtins.eval
 
@@ -196,6 +198,11 @@ def main():
             assert torch.equal(got[k].float(), v), (path, k)
     save_hf(sd, cfg, os.path.join(OUT, "tiny_hf"), torch.float32)
     save_hf(rel, rel_cfg, os.path.join(OUT, "relative_hf"), torch.float16)
+    bin_dir = os.path.join(OUT, "relative_hf_bin")
+    os.makedirs(bin_dir, exist_ok=True)
+    shutil.copy(os.path.join(OUT, "relative_hf", "config.json"), bin_dir)
+    hf_rel = load_file(os.path.join(OUT, "relative_hf", "model.safetensors"))
+    save(collections.OrderedDict(sorted(hf_rel.items())), os.path.join("relative_hf_bin", "pytorch_model.bin"))
     save({"pretrained.cls_token": torch.zeros(1, 1, 4), "hook": EvilSystem()}, "evil_os_system.pth")
     save(collections.OrderedDict([("pretrained.cls_token", torch.zeros(1, 1, 4)), ("x", EvilEval())]),
          "evil_eval.pth")

@@ -4,6 +4,8 @@
 //! ([`convert()`]); describe them ([`inspect()`]); download them once into a cache
 //! ([`fetch`]). [`load_checkpoint`] and [`load_model`] are the entry points for every command.
 
+#![warn(missing_docs)]
+
 mod convert;
 mod error;
 pub mod fetch;

@@ -138,12 +138,14 @@ fn pth_fixtures_decode_exactly_and_run_identically() {
 
 #[test]
 fn hf_folder_and_file_load_with_their_config_and_run_identically() {
-    for (dir, shared_dir, params) in [
-        ("tiny_hf", "", 221_617),
-        ("relative_hf", "relative/", 110_573),
-    ] {
+    let cases = [
+        ("tiny_hf", "model.safetensors", "", 221_617),
+        ("relative_hf", "model.safetensors", "relative/", 110_573),
+        ("relative_hf_bin", "pytorch_model.bin", "relative/", 110_573),
+    ];
+    for (dir, file, shared_dir, params) in cases {
         let reference = reference_model(shared_dir);
-        for spec in [ours(dir), ours(dir).join("model.safetensors")] {
+        for spec in [ours(dir), ours(dir).join(file)] {
             let ckpt = load_checkpoint(&spec).unwrap();
             assert_eq!(ckpt.layout, Layout::HuggingFace, "{spec:?}");
             assert_eq!(ckpt.weights.parameter_count(), params, "{spec:?}");
