@@ -3,7 +3,7 @@
 use std::io::Cursor;
 use std::path::Path;
 
-use image::{DynamicImage, ImageDecoder, ImageReader, Limits};
+use image::{DynamicImage, ImageDecoder, ImageFormat, ImageReader, Limits};
 
 use crate::Error;
 
@@ -48,8 +48,13 @@ pub fn decode_image(bytes: &[u8], name: &str) -> Result<DecodedImage, Error> {
     let reader = ImageReader::new(Cursor::new(bytes))
         .with_guessed_format()
         .map_err(|e| fail(format!("cannot read: {e}")))?;
-    if reader.format().is_none() {
-        return Err(fail("not a supported image format (PNG or JPEG)".into()));
+    match reader.format() {
+        None => return Err(fail("not a supported image format (PNG or JPEG)".into())),
+        // The JPEG decoder fills missing data with grey instead of failing.
+        Some(ImageFormat::Jpeg) if !jpeg_reaches_end(bytes) => {
+            return Err(fail("truncated JPEG (no end-of-image marker)".into()))
+        }
+        Some(_) => {}
     }
     let mut decoder = reader
         .into_decoder()
@@ -77,6 +82,35 @@ pub fn decode_image(bytes: &[u8], name: &str) -> Result<DecodedImage, Error> {
         rgb8,
         exif_orientation,
     })
+}
+
+/// True iff the JPEG's marker structure reaches its end-of-image marker: segments are
+/// skipped by their lengths (so an EXIF thumbnail's markers do not count) and each scan's
+/// entropy-coded data up to the next marker.
+fn jpeg_reaches_end(bytes: &[u8]) -> bool {
+    const EOI: u8 = 0xD9;
+    let is_marker = |b: u8| b != 0x00 && b != 0xFF && !(0xD0..=0xD7).contains(&b);
+    let mut i = 2; // after SOI
+    loop {
+        // Fill bytes and stray data before a marker are skipped, as libjpeg does.
+        while i + 1 < bytes.len() && !(bytes[i] == 0xFF && is_marker(bytes[i + 1])) {
+            i += 1;
+        }
+        let Some(&marker) = bytes.get(i + 1) else {
+            return false;
+        };
+        match marker {
+            EOI => return true,
+            0x01 | 0xD8 => i += 2,
+            _ => {
+                let Some(length) = bytes.get(i + 2..i + 4) else {
+                    return false;
+                };
+                // After a scan header, its entropy-coded data is skipped by the search above.
+                i += 2 + usize::from(u16::from_be_bytes([length[0], length[1]]));
+            }
+        }
+    }
 }
 
 /// Rejects empty images and images above [`MAX_PIXELS`].

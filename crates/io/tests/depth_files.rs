@@ -538,3 +538,27 @@ fn reader_errors_name_the_file() {
         assert!(read_depth(&path, None).is_err(), "kept {keep} bytes");
     }
 }
+
+#[test]
+fn exr_uint_and_half_samples_convert_to_f32() {
+    use exr::prelude::*;
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("uint.exr");
+    let ids = vec![0u32, 1, 7, 16_777_217, u32::MAX, 42];
+    let half = vec![f16::from_f32(0.1); 6];
+    let channels = SmallVec::from_vec(vec![
+        AnyChannel::new("Z", FlatSamples::U32(ids.clone())),
+        AnyChannel::new("A", FlatSamples::F16(half.clone())),
+    ]);
+    let layer = Layer::new(
+        (2, 3),
+        LayerAttributes::default(),
+        Encoding::FAST_LOSSLESS,
+        AnyChannels::sort(channels),
+    );
+    Image::from_layer(layer).write().to_file(&path).unwrap();
+    let z = read_depth(&path, None).unwrap();
+    assert_eq!(z.data, ids.iter().map(|&u| u as f32).collect::<Vec<_>>());
+    let a = read_depth(&path, Some("A")).unwrap();
+    assert_eq!(a.data, half.iter().map(|h| h.to_f32()).collect::<Vec<_>>());
+}

@@ -152,6 +152,63 @@ fn truncated_png_is_an_error() {
 }
 
 #[test]
+fn truncated_jpeg_is_an_error() {
+    let bytes = std::fs::read(preprocess("jpeg_64x48.jpg")).unwrap();
+    for keep in [bytes.len() / 2, bytes.len() - 2, 200, 3] {
+        let message = image_error(&bytes[..keep]);
+        assert!(message.starts_with("frame.png: "), "{keep}: {message}");
+    }
+    // Trailing bytes after the end-of-image marker are accepted.
+    let mut padded = bytes.clone();
+    padded.extend_from_slice(b"trailer");
+    assert_eq!(decode_image(&padded, "x.jpg").unwrap().width, 64);
+}
+
+/// A file of crates/io/tests/data (made by tools/make_io_jpegs.py).
+fn data(name: &str) -> std::path::PathBuf {
+    std::path::PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/tests/data")).join(name)
+}
+
+#[test]
+fn progressive_and_exif_thumbnail_jpegs() {
+    let progressive = read_image(&data("progressive_40x30.jpg")).unwrap();
+    assert_eq!(
+        (
+            progressive.width,
+            progressive.height,
+            progressive.exif_orientation
+        ),
+        (40, 30, None)
+    );
+    let rotated = read_image(&data("exif3_thumb_40x30.jpg")).unwrap();
+    assert_eq!(
+        (rotated.width, rotated.height),
+        (40, 30),
+        "orientation is not applied"
+    );
+    assert_eq!(rotated.exif_orientation, Some(3));
+    // Same gradient, quality 90 both: the two encodings decode within a few levels.
+    let diff = progressive
+        .rgb8
+        .iter()
+        .zip(&rotated.rgb8)
+        .map(|(a, b)| a.abs_diff(*b))
+        .max();
+    assert!(diff <= Some(12), "{diff:?}");
+    // Truncations inside the main image fail although the thumbnail has its own end marker.
+    for name in ["progressive_40x30.jpg", "exif3_thumb_40x30.jpg"] {
+        let bytes = std::fs::read(data(name)).unwrap();
+        for keep in [bytes.len() - 3, bytes.len() * 3 / 4] {
+            let message = image_error(&bytes[..keep]);
+            assert!(
+                message.contains("truncated JPEG"),
+                "{name} {keep}: {message}"
+            );
+        }
+    }
+}
+
+#[test]
 fn zero_size_and_non_images_are_errors() {
     let zero = image_error(&png_claiming(0, 10));
     assert!(zero.starts_with("frame.png: "), "{zero}");

@@ -3,8 +3,9 @@
 use std::io::Cursor;
 
 use exr::prelude::{
-    read, AnyChannel, AnyChannels, Blocks, Compression, Encoding, FlatSamples, Image, Layer,
-    LayerAttributes, LineOrder, MetaData, ReadChannels, ReadLayers, SmallVec, WritableImage,
+    read, AnyChannel, AnyChannels, Blocks, ChannelDescription, Compression, Encoding, FlatSamples,
+    Image, Layer, LayerAttributes, LineOrder, MetaData, ReadChannels, ReadLayers,
+    ReadSpecificChannel, SmallVec, Vec2, WritableImage,
 };
 
 use super::{check_len, check_size, DepthMap};
@@ -74,35 +75,28 @@ pub(super) fn decode(bytes: &[u8], requested: Option<&str>) -> Result<DepthMap, 
         ));
     }
 
+    // Only the chosen channel is stored: memory stays W * H * 4 bytes whatever the file holds.
     let image = read()
         .no_deep_data()
         .largest_resolution_level()
-        .all_channels()
+        .specific_channels()
+        .required(names[chosen].as_str())
+        .collect_pixels(
+            |size: Vec2<usize>, _: &(ChannelDescription,)| (size.x(), vec![0f32; size.area()]),
+            |(width, data): &mut (usize, Vec<f32>), at: Vec2<usize>, (value,): (f32,)| {
+                if let Some(slot) = data.get_mut(at.y() * *width + at.x()) {
+                    *slot = value;
+                }
+            },
+        )
         .first_valid_layer()
         .all_attributes()
         .non_parallel()
         .from_buffered(Cursor::new(bytes))
         .map_err(|e| format!("cannot decode EXR: {e}"))?;
-    let layer = &image.layer_data;
-    let channel = layer
-        .channel_data
-        .list
-        .iter()
-        .find(|c| c.name.to_string() == names[chosen])
-        .ok_or_else(|| format!("EXR channel \"{}\" did not decode", names[chosen]))?;
-    let data: Vec<f32> = match &channel.sample_data {
-        FlatSamples::F16(v) => v.iter().map(|h| h.to_f32()).collect(),
-        FlatSamples::F32(v) => v.clone(),
-        FlatSamples::U32(v) => v.iter().map(|&u| u as f32).collect(),
-    };
+    let layer = image.layer_data;
     let (width, height) = (layer.size.x(), layer.size.y());
-    if data.len() != width * height {
-        return Err(format!(
-            "EXR channel \"{}\" holds {} samples for {width}x{height} pixels",
-            names[chosen],
-            data.len()
-        ));
-    }
+    let (_, data) = layer.channel_data.pixels;
     Ok(DepthMap {
         width,
         height,
