@@ -1,0 +1,121 @@
+//! `sparsify` grey conversion and Shi-Tomasi corners against OpenCV 5.1
+//! (fixtures/eval/corners.json, made by tools/make_eval_fixtures.py).
+
+use std::path::PathBuf;
+
+use dcomplete_eval::sparsify::{good_features_to_track, read_grey};
+
+fn fixtures() -> PathBuf {
+    PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/../../fixtures/eval"))
+}
+
+fn corners_json() -> serde_json::Value {
+    let text = std::fs::read_to_string(fixtures().join("corners.json"))
+        .expect("fixtures/eval/corners.json");
+    serde_json::from_str(&text).expect("corners.json parses")
+}
+
+/// Parses the binary PGM written by the generator: "P5\n<w> <h>\n255\n" + samples.
+fn read_pgm(path: &std::path::Path) -> (usize, usize, Vec<u8>) {
+    let bytes = std::fs::read(path).expect("pgm");
+    let mut fields = Vec::new();
+    let mut start = 0;
+    while fields.len() < 4 {
+        let end = start
+            + bytes[start..]
+                .iter()
+                .position(|b| b.is_ascii_whitespace())
+                .expect("pgm header");
+        fields.push(String::from_utf8(bytes[start..end].to_vec()).expect("ascii"));
+        start = end + 1;
+    }
+    assert_eq!(fields[0], "P5");
+    let w: usize = fields[1].parse().expect("width");
+    let h: usize = fields[2].parse().expect("height");
+    assert_eq!(
+        bytes.len() - start,
+        w * h,
+        "{}: sample count",
+        path.display()
+    );
+    (w, h, bytes[start..].to_vec())
+}
+
+#[test]
+fn grey_matches_opencv_imread_cvtcolor() {
+    let doc = corners_json();
+    let images = doc["images"].as_array().expect("images");
+    assert!(images.len() >= 5);
+    for entry in images {
+        let image = entry["image"].as_str().expect("image");
+        let grey = read_grey(&fixtures().join("images").join(image)).expect("decodes");
+        let (w, h, expected) = read_pgm(
+            &fixtures()
+                .join("images")
+                .join(entry["grey"].as_str().expect("grey")),
+        );
+        assert_eq!((grey.width, grey.height), (w, h), "{image}: size");
+        let diffs: Vec<usize> = (0..expected.len())
+            .filter(|&i| grey.data[i] != expected[i])
+            .collect();
+        if let Some(&first) = diffs.first() {
+            panic!(
+                "{image}: {} grey pixels differ from OpenCV; first at (u {}, v {}): {} vs {}",
+                diffs.len(),
+                first % w,
+                first / w,
+                grey.data[first],
+                expected[first]
+            );
+        }
+    }
+}
+
+#[test]
+fn corners_match_opencv_good_features_to_track() {
+    let doc = corners_json();
+    let mut runs_checked = 0;
+    let mut corners_checked = 0;
+    for entry in doc["images"].as_array().expect("images") {
+        let image = entry["image"].as_str().expect("image");
+        // The OpenCV grey image, so that this test isolates the corner detector.
+        let (w, h, grey) = read_pgm(
+            &fixtures()
+                .join("images")
+                .join(entry["grey"].as_str().expect("grey")),
+        );
+        for run in entry["runs"].as_array().expect("runs") {
+            let max_corners = run["max_corners"].as_u64().expect("max_corners") as usize;
+            let quality = run["quality"].as_f64().expect("quality");
+            let min_distance = run["min_distance"].as_f64().expect("min_distance");
+            let expected: Vec<(u32, u32)> = run["corners"]
+                .as_array()
+                .expect("corners")
+                .iter()
+                .map(|c| {
+                    (
+                        c[0].as_u64().expect("u") as u32,
+                        c[1].as_u64().expect("v") as u32,
+                    )
+                })
+                .collect();
+            let got = good_features_to_track(&grey, w, h, max_corners, quality, min_distance);
+            let first_diff = got.iter().zip(&expected).position(|(a, b)| a != b);
+            assert!(
+                got == expected,
+                "{image} ({max_corners}, {quality}, {min_distance}): {} corners vs OpenCV's {}; first difference at index {:?}: {:?} vs {:?}",
+                got.len(),
+                expected.len(),
+                first_diff,
+                first_diff.map(|i| got[i]),
+                first_diff.map(|i| expected[i])
+            );
+            runs_checked += 1;
+            corners_checked += expected.len();
+        }
+    }
+    assert!(
+        runs_checked >= 30 && corners_checked > 1000,
+        "{runs_checked} runs, {corners_checked} corners"
+    );
+}
