@@ -146,10 +146,12 @@ impl Projector {
         let (a, b) = (x / z, y / z);
         let r2 = a * a + b * b;
         let r = r2.sqrt();
-        let beyond = match self.intr.distortion {
-            Distortion::Equidistant(_) => r.atan() >= self.fold,
-            _ => r >= self.fold,
-        };
+        // Without a fold even an overflowing r (a, b = inf) is a pixel, not "beyond".
+        let beyond = self.fold.is_finite()
+            && match self.intr.distortion {
+                Distortion::Equidistant(_) => r.atan() >= self.fold,
+                _ => r >= self.fold,
+            };
         if beyond {
             return Projection::BeyondFold;
         }
@@ -167,12 +169,10 @@ impl Projector {
         let i = &self.intr;
         let yd = (v - i.cy) / i.fy;
         let xd = (u - i.cx - i.skew * yd) / i.fx;
-        match i.distortion {
-            Distortion::None => (xd, yd),
-            Distortion::PlumbBob(_) | Distortion::RationalPolynomial(_) => {
-                undistort_polynomial(&i.distortion, xd, yd)
-            }
-            Distortion::Equidistant(k) => undistort_equidistant(k, xd, yd),
+        match (i.distortion, Polynomial::of(&i.distortion)) {
+            (Distortion::Equidistant(k), _) => undistort_equidistant(k, xd, yd),
+            (_, Some(poly)) => undistort_polynomial(&poly, xd, yd),
+            _ => (xd, yd),
         }
     }
 }
@@ -233,9 +233,8 @@ fn equidistant_theta_d(k: [f64; 4], theta: f64) -> f64 {
 /// Distorted normalised coordinates of the undistorted (a, b).
 fn distort(d: &Distortion, a: f64, b: f64) -> (f64, f64) {
     let r2 = a * a + b * b;
-    match *d {
-        Distortion::None => (a, b),
-        Distortion::Equidistant(k) => {
+    match (*d, Polynomial::of(d)) {
+        (Distortion::Equidistant(k), _) => {
             let r = r2.sqrt();
             if r < 1e-12 {
                 return (a, b);
@@ -243,10 +242,7 @@ fn distort(d: &Distortion, a: f64, b: f64) -> (f64, f64) {
             let scale = equidistant_theta_d(k, r.atan()) / r;
             (a * scale, b * scale)
         }
-        Distortion::PlumbBob(_) | Distortion::RationalPolynomial(_) => {
-            let Some(poly) = Polynomial::of(d) else {
-                return (a, b);
-            };
+        (_, Some(poly)) => {
             let (num, den) = poly.radial_parts(r2);
             let radial = num / den;
             let (p1, p2) = (poly.p1, poly.p2);
@@ -256,6 +252,7 @@ fn distort(d: &Distortion, a: f64, b: f64) -> (f64, f64) {
                 b * radial + p1 * (r2 + 2.0 * b * b) + 2.0 * p2 * a * b,
             )
         }
+        _ => (a, b),
     }
 }
 
@@ -288,10 +285,7 @@ fn first_fold(steps: u32, g: impl Fn(f64) -> Option<f64>) -> f64 {
 }
 
 /// OpenCV `undistortPoints` fixed-point iteration for the polynomial models.
-fn undistort_polynomial(d: &Distortion, xd: f64, yd: f64) -> (f64, f64) {
-    let Some(poly) = Polynomial::of(d) else {
-        return (xd, yd);
-    };
+fn undistort_polynomial(poly: &Polynomial, xd: f64, yd: f64) -> (f64, f64) {
     let (mut x, mut y) = (xd, yd);
     for _ in 0..UNDISTORT_MAX_ITERATIONS {
         let r2 = x * x + y * y;
