@@ -22,7 +22,7 @@ pub fn encode_preview(width: usize, height: usize, depth: &[f32]) -> Result<Vec<
         .filter(|&d| is_valid(d))
         .map(inverse)
         .collect();
-    sorted.sort_by(f64::total_cmp);
+    sorted.sort_unstable_by(f64::total_cmp);
     let (lo, hi) = (percentile(&sorted, 2.0), percentile(&sorted, 98.0));
     let mut rgb = Vec::with_capacity(3 * depth.len());
     for &d in depth {
