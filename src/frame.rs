@@ -7,9 +7,9 @@ use std::time::Instant;
 use dcomplete_io::camera::{Intrinsics, Projector};
 use dcomplete_io::image::DecodedImage;
 use dcomplete_io::points::PointsFile;
-use dcomplete_net::{ops, DepthModel, ModelConfig, ModelKind, Tensor};
+use dcomplete_net::{ops, DepthModel, ModelConfig, ModelKind, PhaseTimes, Tensor};
 use dcomplete_sparse::{
-    focal_length, network_input_size, preprocess, to_metric_depth, FocalReference, SparseChannel,
+    focal_length, network_input, network_input_size, preprocess, to_metric_depth, FocalReference,
     SparseEncoder, SparsePoint,
 };
 
@@ -79,6 +79,10 @@ pub struct Prediction {
     pub phases: Phases,
 }
 
+/// Largest network input accepted (16 Mpx, ~30x a 686x518 input): beyond it an extreme
+/// aspect ratio would make the attention's cost and memory explode.
+pub const MAX_NETWORK_PIXELS: usize = 4096 * 4096;
+
 /// Runs frames through one model with fixed pipeline parameters.
 pub struct FramePipeline<'m> {
     model: &'m DepthModel,
@@ -88,7 +92,10 @@ pub struct FramePipeline<'m> {
 impl<'m> FramePipeline<'m> {
     /// A pipeline for `model`; the network runs in the caller's current rayon pool.
     pub fn new(model: &'m DepthModel) -> FramePipeline<'m> {
-        FramePipeline { model, params: PipelineParams::of(model.config()) }
+        FramePipeline {
+            model,
+            params: PipelineParams::of(model.config()),
+        }
     }
 
     /// The resolved parameters.
@@ -103,6 +110,17 @@ impl<'m> FramePipeline<'m> {
         image: &DecodedImage,
         intrinsics: &Intrinsics,
         points: &PointsFile,
+    ) -> Result<Prediction, String> {
+        self.predict_timed(image, intrinsics, points, None)
+    }
+
+    /// [`predict`](Self::predict), adding the network's per-phase times to `phases`.
+    pub fn predict_timed(
+        &self,
+        image: &DecodedImage,
+        intrinsics: &Intrinsics,
+        points: &PointsFile,
+        phases: Option<&mut PhaseTimes>,
     ) -> Result<Prediction, String> {
         let (width, height) = (image.width, image.height);
         let mut warnings = Vec::new();
@@ -131,18 +149,26 @@ impl<'m> FramePipeline<'m> {
             );
         }
         let (input_width, input_height) = network_input_size(width, height, p.input_size);
+        if input_width * input_height > MAX_NETWORK_PIXELS {
+            return Err(format!(
+                "network input {input_width}x{input_height} for a {width}x{height} image exceeds \
+                 {MAX_NETWORK_PIXELS} pixels (extreme aspect ratio?); lower --input-size"
+            ));
+        }
         let focal = focal_length(p.focal_reference, intrinsics.fx, width, input_width);
-        let mut input = preprocess(&image.rgb, width, height, input_width, input_height);
+        let image_tensor = preprocess(&image.rgb, width, height, input_width, input_height);
         let config = self.model.config();
-        let patches = match config.kind {
+        let (input, patches) = match config.kind {
             ModelKind::Dc => {
-                let encoder = SparseEncoder { canonical_focal: p.canonical_focal, d_min: p.d_min };
-                let channel: SparseChannel =
+                let encoder = SparseEncoder {
+                    canonical_focal: p.canonical_focal,
+                    d_min: p.d_min,
+                };
+                let channel =
                     encoder.encode(&used, focal, width, height, input_width, input_height);
-                input.extend_from_slice(&channel.data);
-                channel.patches
+                (network_input(&image_tensor, &channel), channel.patches)
             }
-            ModelKind::Relative => 0,
+            ModelKind::Relative => (image_tensor, 0),
         };
         let channels = input.len() / (input_width * input_height);
         let tensor = Tensor::new(vec![1, channels, input_height, input_width], input)
@@ -150,7 +176,13 @@ impl<'m> FramePipeline<'m> {
         let preprocess_ms = ms_since(start);
 
         let start = Instant::now();
-        let output = self.model.forward(&tensor).map_err(|e| format!("network: {e}"))?;
+        let output = match phases {
+            Some(phases) => self
+                .model
+                .forward_traced(&tensor, &mut |_, _| {}, Some(phases)),
+            None => self.model.forward(&tensor),
+        }
+        .map_err(|e| format!("network: {e}"))?;
         let network_ms = ms_since(start);
 
         let start = Instant::now();
@@ -162,7 +194,9 @@ impl<'m> FramePipeline<'m> {
             width,
         );
         let map = match config.kind {
-            ModelKind::Dc => to_metric_depth(&upsampled, focal, p.canonical_focal, p.d_min, p.d_max),
+            ModelKind::Dc => {
+                to_metric_depth(&upsampled, focal, p.canonical_focal, p.d_min, p.d_max)
+            }
             ModelKind::Relative => upsampled,
         };
         let postprocess_ms = ms_since(start);

@@ -6,13 +6,13 @@ use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::time::Instant;
 
-use dcomplete_io::camera::Intrinsics;
 use dcomplete_io::image::read_image;
 use dcomplete_io::intrinsics::read_intrinsics;
 use dcomplete_io::points::{read_points_csv, PointsFormat};
 use dcomplete_net::DepthModel;
 
 use crate::console::Console;
+use crate::dataset::{folder_name, is_dataset, open_dataset, stem_of, IntrinsicsSource};
 use crate::frame::{ms_since, FramePipeline};
 use crate::outputs::{write_frame, OutputOptions};
 use crate::record::{read_ok_lines, FrameKey, FrameRecord, FramesLog, PhaseRecord};
@@ -30,16 +30,6 @@ pub struct InferOptions {
     pub json: bool,
 }
 
-/// Where a frame's intrinsics come from (pipeline.md 6.1: first found).
-#[derive(Clone)]
-enum IntrinsicsSource {
-    /// Run-wide (`--intrinsics` or a dataset's intrinsics.json), already validated.
-    Shared(Arc<Intrinsics>),
-    /// A per-frame file, read with the frame (an error fails the frame).
-    PerFrame(PathBuf),
-    Missing,
-}
-
 /// One frame of the run, as discovered.
 struct FrameJob {
     image: PathBuf,
@@ -55,9 +45,6 @@ struct FrameJob {
 
 /// A fatal error: exit status 2, no frame processed.
 pub struct Fatal(pub String);
-
-/// Image extensions of a dataset's rgb/ folder.
-const IMAGE_EXTENSIONS: [&str; 3] = ["png", "jpg", "jpeg"];
 
 /// Discovers the frames of every INPUT (pipeline.md 5.2 and 6.1).
 fn discover(options: &InferOptions) -> Result<Vec<FrameJob>, Fatal> {
@@ -79,8 +66,11 @@ fn discover(options: &InferOptions) -> Result<Vec<FrameJob>, Fatal> {
     }
     let mut names = BTreeMap::new();
     for dir in &datasets {
-        if !dir.join("rgb").is_dir() {
-            return Err(Fatal(format!("{}: not a dataset (no rgb/ folder)", dir.display())));
+        if !is_dataset(dir) {
+            return Err(Fatal(format!(
+                "{}: not a dataset (no rgb/ folder)",
+                dir.display()
+            )));
         }
         let name = folder_name(dir);
         if let Some(other) = names.insert(name.clone(), dir.display().to_string()) {
@@ -95,8 +85,21 @@ fn discover(options: &InferOptions) -> Result<Vec<FrameJob>, Fatal> {
     let mut jobs = Vec::new();
     for input in &options.inputs {
         if input.is_dir() {
-            let subdir = if nested { folder_name(input) } else { String::new() };
-            jobs.extend(dataset_frames(input, run_wide.clone(), subdir)?);
+            let dataset = open_dataset(input, run_wide.clone()).map_err(Fatal)?;
+            let subdir = if nested {
+                dataset.folder_name.clone()
+            } else {
+                String::new()
+            };
+            jobs.extend(dataset.frames.into_iter().map(|frame| FrameJob {
+                image: frame.image,
+                stem: frame.stem,
+                dataset: Some(dataset.folder_name.clone()),
+                points: Some(frame.points),
+                intrinsics: frame.intrinsics,
+                subdir: subdir.clone(),
+                error: frame.error,
+            }));
         } else {
             let stem = stem_of(input);
             let points = options.points.as_ref().map(|p| {
@@ -111,7 +114,9 @@ fn discover(options: &InferOptions) -> Result<Vec<FrameJob>, Fatal> {
                 stem,
                 dataset: None,
                 points,
-                intrinsics: run_wide.clone().map_or(IntrinsicsSource::Missing, IntrinsicsSource::Shared),
+                intrinsics: run_wide
+                    .clone()
+                    .map_or(IntrinsicsSource::Missing, IntrinsicsSource::Shared),
                 subdir: String::new(),
                 error: None,
             });
@@ -124,83 +129,13 @@ fn discover(options: &InferOptions) -> Result<Vec<FrameJob>, Fatal> {
     for job in &mut jobs {
         let key = (job.subdir.clone(), job.stem.clone());
         if let Some(earlier) = seen.get(&key) {
-            job.error.get_or_insert(format!("stem collision with {earlier}"));
+            job.error
+                .get_or_insert(format!("stem collision with {earlier}"));
         } else {
             seen.insert(key, job.image.display().to_string());
         }
     }
     Ok(jobs)
-}
-
-/// The frames of one dataset folder, sorted by stem. `explicit` is `--intrinsics`, which
-/// wins over the dataset's own files.
-fn dataset_frames(
-    dir: &Path,
-    explicit: Option<Arc<Intrinsics>>,
-    subdir: String,
-) -> Result<Vec<FrameJob>, Fatal> {
-    let dataset_wide = dir.join("intrinsics.json");
-    let dataset_wide = if explicit.is_none() && dataset_wide.exists() {
-        Some(Arc::new(
-            read_intrinsics(&dataset_wide).map_err(|e| Fatal(format!("run-wide intrinsics: {e}")))?,
-        ))
-    } else {
-        None
-    };
-    let dataset = folder_name(dir);
-    let mut by_stem: BTreeMap<String, Vec<PathBuf>> = BTreeMap::new();
-    let entries = std::fs::read_dir(dir.join("rgb"))
-        .map_err(|e| Fatal(format!("{}: {e}", dir.join("rgb").display())))?;
-    for entry in entries.flatten() {
-        let path = entry.path();
-        let name = entry.file_name().to_string_lossy().to_string();
-        if name.starts_with('.') || !path.is_file() {
-            continue;
-        }
-        let ext = path.extension().map(|e| e.to_string_lossy().to_ascii_lowercase());
-        if ext.is_some_and(|e| IMAGE_EXTENSIONS.contains(&e.as_str())) {
-            by_stem.entry(stem_of(&path)).or_default().push(path);
-        }
-    }
-    let mut jobs = Vec::new();
-    for (stem, mut paths) in by_stem {
-        paths.sort();
-        let per_frame = dir.join("intrinsics").join(format!("{stem}.json"));
-        let intrinsics = match (&explicit, &dataset_wide) {
-            (Some(k), _) => IntrinsicsSource::Shared(k.clone()),
-            _ if per_frame.is_file() => IntrinsicsSource::PerFrame(per_frame),
-            (None, Some(k)) => IntrinsicsSource::Shared(k.clone()),
-            (None, None) => IntrinsicsSource::Missing,
-        };
-        let error = (paths.len() > 1).then(|| {
-            let names: Vec<String> = paths.iter().map(|p| p.display().to_string()).collect();
-            format!("ambiguous stem: {}", names.join(", "))
-        });
-        jobs.push(FrameJob {
-            image: paths[0].clone(),
-            points: Some(dir.join("sparse").join(format!("{stem}.csv"))),
-            stem,
-            dataset: Some(dataset.clone()),
-            intrinsics,
-            subdir: subdir.clone(),
-            error,
-        });
-    }
-    Ok(jobs)
-}
-
-/// The last path component, as the dataset's folder name.
-fn folder_name(dir: &Path) -> String {
-    let absolute = std::fs::canonicalize(dir).unwrap_or_else(|_| dir.to_path_buf());
-    absolute
-        .file_name()
-        .map(|n| n.to_string_lossy().to_string())
-        .unwrap_or_else(|| "dataset".to_string())
-}
-
-/// The file name without its last extension, case kept (pipeline.md 5.2).
-fn stem_of(path: &Path) -> String {
-    path.file_stem().map(|s| s.to_string_lossy().to_string()).unwrap_or_default()
 }
 
 /// Creates OUT and every subfolder the run writes, and checks OUT is writable by creating
@@ -248,8 +183,16 @@ impl Summary {
 
     /// `<n> frames (<k> failed[, <s> skipped]), <u> points used, <d> dropped, mean latency <x> ms[ (interrupted)]`.
     pub fn line(&self, interrupted: bool) -> String {
-        let mean = if self.ok_frames > 0 { self.latency_sum / self.ok_frames as f64 } else { 0.0 };
-        let skipped = if self.skipped > 0 { format!(", {} skipped", self.skipped) } else { String::new() };
+        let mean = if self.ok_frames > 0 {
+            self.latency_sum / self.ok_frames as f64
+        } else {
+            0.0
+        };
+        let skipped = if self.skipped > 0 {
+            format!(", {} skipped", self.skipped)
+        } else {
+            String::new()
+        };
         let tail = if interrupted { " (interrupted)" } else { "" };
         format!(
             "{} frames ({} failed{skipped}), {} points used, {} dropped, mean latency {mean:.1} ms{tail}",
@@ -361,7 +304,10 @@ fn resume_state(
 
 /// True when every file this run would write for `stem` exists under its final name.
 fn all_outputs_exist(dir: &Path, stem: &str, outputs: &OutputOptions) -> bool {
-    outputs.files_for(stem).iter().all(|(_, relative)| dir.join(relative).is_file())
+    outputs
+        .files_for(stem)
+        .iter()
+        .all(|(_, relative)| dir.join(relative).is_file())
 }
 
 /// Runs one frame and builds its record; prints its warnings and error. Returns the record
@@ -387,11 +333,7 @@ fn process(
         let image = read_image(&job.image).map_err(|e| e.to_string())?;
         record.width = Some(image.width);
         record.height = Some(image.height);
-        let intrinsics = match &job.intrinsics {
-            IntrinsicsSource::Shared(k) => (**k).clone(),
-            IntrinsicsSource::PerFrame(path) => read_intrinsics(path).map_err(|e| e.to_string())?,
-            IntrinsicsSource::Missing => return Err(format!("{image_name}: no intrinsics")),
-        };
+        let intrinsics = job.intrinsics.load(&image_name)?;
         let points_path = job
             .points
             .as_ref()
@@ -437,7 +379,11 @@ fn process(
             }
         };
         record.file = written.depth_file().as_ref().map(prefix);
-        record.outputs = written.outputs.iter().map(|(k, p)| (k.clone(), prefix(p))).collect();
+        record.outputs = written
+            .outputs
+            .iter()
+            .map(|(k, p)| (k.clone(), prefix(p)))
+            .collect();
         record.set_depth_stats(&prediction.map);
         Ok(())
     })();

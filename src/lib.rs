@@ -4,7 +4,9 @@
 //! `replay` and `eval`, and the commands' orchestration. The network, the sparse encoder,
 //! the file formats and the evaluation live in the `dcomplete-*` crates.
 
+pub mod bench;
 pub mod console;
+pub mod dataset;
 pub mod frame;
 pub mod infer;
 pub mod model;

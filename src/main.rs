@@ -17,6 +17,7 @@ struct Cli {
 enum Command {
     Infer(cli::infer::InferArgs),
     Parity(cli::parity::ParityArgs),
+    Bench(cli::bench::BenchArgs),
 }
 
 fn main() {
@@ -24,6 +25,7 @@ fn main() {
     let status = match cli.command {
         Command::Infer(args) => cli::infer::run(args),
         Command::Parity(args) => cli::parity::run(args),
+        Command::Bench(args) => cli::bench::run(args),
     };
     std::process::exit(status);
 }

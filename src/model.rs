@@ -59,8 +59,12 @@ impl ModelArgs {
 
 /// Loads `spec` (path or URL) with the overrides; returns the model and the loader's warnings.
 pub fn load_model(spec: &str, args: &ModelArgs) -> Result<(DepthModel, Vec<String>), String> {
-    let fetch = dcomplete_checkpoint::fetch::FetchOptions { sha256: args.sha256.clone(), ..Default::default() };
+    let fetch = dcomplete_checkpoint::fetch::FetchOptions {
+        sha256: args.sha256.clone(),
+        ..Default::default()
+    };
     let (model, _source, warnings) =
-        dcomplete_checkpoint::load_model(spec, &args.overrides(), &fetch).map_err(|e| e.to_string())?;
+        dcomplete_checkpoint::load_model(spec, &args.overrides(), &fetch)
+            .map_err(|e| e.to_string())?;
     Ok((model, warnings))
 }

@@ -44,7 +44,9 @@ impl FromStr for DepthFormat {
             "exr" => Ok(DepthFormat::Exr),
             "npy" => Ok(DepthFormat::Npy),
             "png16" => Ok(DepthFormat::Png16),
-            other => Err(format!("unknown format {other:?} (expected exr, npy or png16)")),
+            other => Err(format!(
+                "unknown format {other:?} (expected exr, npy or png16)"
+            )),
         }
     }
 }
@@ -75,7 +77,11 @@ impl OutputOptions {
                 .filter(|f| listed.contains(f))
                 .collect()
         };
-        Ok(OutputOptions { formats, preview, pointcloud })
+        Ok(OutputOptions {
+            formats,
+            preview,
+            pointcloud,
+        })
     }
 
     /// The subfolders of OUT this run writes into.
@@ -95,7 +101,12 @@ impl OutputOptions {
         let mut files: Vec<(OutputFile, String)> = self
             .formats
             .iter()
-            .map(|&f| (OutputFile::Depth(f), format!("depth/{stem}.{}", f.extension())))
+            .map(|&f| {
+                (
+                    OutputFile::Depth(f),
+                    format!("depth/{stem}.{}", f.extension()),
+                )
+            })
             .collect();
         if self.preview {
             files.push((OutputFile::Preview, format!("preview/{stem}.png")));
@@ -138,7 +149,9 @@ pub struct WrittenFiles {
 impl WrittenFiles {
     /// frames.jsonl `file`: the first of exr, npy, png16 that was written.
     pub fn depth_file(&self) -> Option<String> {
-        ["exr", "npy", "png16"].iter().find_map(|k| self.outputs.get(*k).cloned())
+        ["exr", "npy", "png16"]
+            .iter()
+            .find_map(|k| self.outputs.get(*k).cloned())
     }
 }
 
@@ -169,7 +182,9 @@ pub fn write_frame(
             OutputFile::Preview => depth::encode_preview(w, h, map).map_err(|e| e.to_string())?,
             OutputFile::PointCloud => depth::encode_ply(w, h, map, &prediction.intrinsics, rgb8),
         };
-        staged.stage(&out.join(&relative), &bytes).map_err(|e| e.to_string())?;
+        staged
+            .stage(&out.join(&relative), &bytes)
+            .map_err(|e| e.to_string())?;
         written.outputs.insert(kind.key().to_string(), relative);
     }
     staged.commit().map_err(|e| e.to_string())?;

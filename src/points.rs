@@ -114,14 +114,22 @@ fn classify(
             if row[2] <= 0.0 {
                 return Err(Drop::NonPositiveDepth);
             }
-            SparsePoint { u: row[0], v: row[1], depth: row[2] }
+            SparsePoint {
+                u: row[0],
+                v: row[1],
+                depth: row[2],
+            }
         }
         PointsFormat::Xyz => {
             if row[2] <= 0.0 {
                 return Err(Drop::BehindCamera);
             }
             match projector.project(row) {
-                Projection::Pixel { u, v } => SparsePoint { u, v, depth: row[2] },
+                Projection::Pixel { u, v } => SparsePoint {
+                    u,
+                    v,
+                    depth: row[2],
+                },
                 Projection::Behind => return Err(Drop::BehindCamera),
                 Projection::BeyondFold => return Err(Drop::OutsideImage),
             }
@@ -134,4 +142,119 @@ fn classify(
         return Err(Drop::OutOfRange);
     }
     Ok(point)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use dcomplete_io::camera::{Distortion, Intrinsics};
+
+    fn camera(distortion: Distortion) -> Projector {
+        Projector::new(&Intrinsics {
+            fx: 600.0,
+            fy: 600.0,
+            cx: 319.5,
+            cy: 239.5,
+            skew: 0.0,
+            width: 640,
+            height: 480,
+            distortion,
+        })
+    }
+
+    fn uvd(rows: &[[f64; 3]]) -> PointsFile {
+        PointsFile {
+            format: PointsFormat::Uvd,
+            rows: rows.to_vec(),
+        }
+    }
+
+    #[test]
+    fn each_rule_counts_its_reason_in_order() {
+        let nan = f64::NAN;
+        let rows = [
+            [320.0, 240.0, 5.0],       // used
+            [nan, 240.0, 5.0],         // non_finite
+            [1.0, 1.0, f64::INFINITY], // non_finite beats nonpositive / range
+            [320.0, 240.0, 0.0],       // nonpositive_depth
+            [320.0, 240.0, -2.0],      // nonpositive_depth
+            [639.5, 100.0, 5.0],       // outside_image (right border is exclusive)
+            [-0.5001, 10.0, 5.0],      // outside_image
+            [100.0, 100.0, 0.49],      // out_of_range
+            [100.0, 100.0, 80.01],     // out_of_range
+            [100.0, 100.0, 0.5],       // d_min kept
+            [100.0, 100.0, 80.0],      // d_max kept
+            [320.0, 240.0, 5.0],       // duplicate
+            [320.0, 240.0, 6.0],       // same pixel, other depth: used
+            [-0.5, -0.5, 3.0],         // border corner: used
+            [639.4999, 479.4999, 3.0],
+        ];
+        let (used, drops) =
+            select_points(&uvd(&rows), &camera(Distortion::None), 640, 480, 0.5, 80.0);
+        assert_eq!(
+            drops,
+            DropCounts {
+                non_finite: 2,
+                nonpositive_depth: 2,
+                behind_camera: 0,
+                outside_image: 2,
+                out_of_range: 2,
+                duplicate: 1
+            }
+        );
+        assert_eq!(used.len(), 6);
+        assert_eq!(
+            used[0],
+            SparsePoint {
+                u: 320.0,
+                v: 240.0,
+                depth: 5.0
+            }
+        );
+        assert_eq!(used[3].depth, 6.0);
+        assert_eq!(drops.total() + used.len(), rows.len());
+        assert_eq!(
+            drops.warnings(),
+            vec![
+                "dropped_non_finite: 2 point(s)",
+                "dropped_nonpositive_depth: 2 point(s)",
+                "dropped_outside_image: 2 point(s)",
+                "dropped_out_of_range: 2 point(s)",
+                "dropped_duplicate: 1 point(s)",
+            ]
+        );
+    }
+
+    #[test]
+    fn xyz_points_are_projected_with_the_scaled_camera() {
+        // pipeline.md 3, worked example 7: (1, 0.5, 6) -> (419.5, 289.5).
+        let file = PointsFile {
+            format: PointsFormat::Xyz,
+            rows: vec![
+                [1.0, 0.5, 6.0],
+                [0.0, 0.0, -1.0],
+                [0.0, 0.0, 0.0],
+                [100.0, 0.0, 1.0],
+            ],
+        };
+        let (used, drops) = select_points(&file, &camera(Distortion::None), 640, 480, 0.5, 80.0);
+        assert_eq!(used.len(), 1);
+        assert!((used[0].u - 419.5).abs() < 1e-9 && (used[0].v - 289.5).abs() < 1e-9);
+        assert_eq!(used[0].depth, 6.0);
+        assert_eq!(drops.behind_camera, 2);
+        assert_eq!(drops.outside_image, 1);
+    }
+
+    #[test]
+    fn xyz_beyond_the_fold_radius_is_outside() {
+        // Strong barrel distortion folds back near r = 1; r = 2.9 would land at a false pixel.
+        let fold = camera(Distortion::PlumbBob([-0.21, 0.045, 0.0, 0.0, -0.004]));
+        let file = PointsFile {
+            format: PointsFormat::Xyz,
+            rows: vec![[2.9, 0.0, 1.0], [0.1, 0.0, 1.0]],
+        };
+        let (used, drops) = select_points(&file, &fold, 640, 480, 0.5, 80.0);
+        assert_eq!(drops.outside_image, 1);
+        assert_eq!(used.len(), 1);
+    }
 }

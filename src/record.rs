@@ -91,7 +91,11 @@ impl FrameRecord {
 
     /// Sets depth_min / median / max over the valid (finite, > 0) pixels of `map`.
     pub fn set_depth_stats(&mut self, map: &[f32]) {
-        let mut valid: Vec<f32> = map.iter().copied().filter(|d| d.is_finite() && *d > 0.0).collect();
+        let mut valid: Vec<f32> = map
+            .iter()
+            .copied()
+            .filter(|d| d.is_finite() && *d > 0.0)
+            .collect();
         if valid.is_empty() {
             return;
         }
@@ -123,7 +127,11 @@ pub struct FramesLog {
 impl FramesLog {
     /// A log for `frames` frames at `OUT/frames.jsonl`.
     pub fn new(out: &Path, frames: usize) -> FramesLog {
-        FramesLog { path: out.join("frames.jsonl"), lines: vec![None; frames], last_write: None }
+        FramesLog {
+            path: out.join("frames.jsonl"),
+            lines: vec![None; frames],
+            last_write: None,
+        }
     }
 
     /// Sets the line of frame `index`.
@@ -170,7 +178,10 @@ pub fn read_ok_lines(out: &Path) -> (BTreeMap<FrameKey, String>, Vec<String>) {
             Ok(Value::Object(map)) => {
                 if map.get("ok") == Some(&Value::Bool(true)) {
                     if let Some(Value::String(stem)) = map.get("stem") {
-                        let dataset = map.get("dataset").and_then(Value::as_str).map(str::to_string);
+                        let dataset = map
+                            .get("dataset")
+                            .and_then(Value::as_str)
+                            .map(str::to_string);
                         ok.insert((dataset, stem.clone()), line.to_string());
                     }
                 }

@@ -26,7 +26,12 @@ pub struct InferArgs {
     #[arg(long, value_name = "FILE|DIR")]
     points: Option<PathBuf>,
     /// Output folder.
-    #[arg(short = 'o', long = "out", value_name = "OUT", default_value = "dcomplete-out")]
+    #[arg(
+        short = 'o',
+        long = "out",
+        value_name = "OUT",
+        default_value = "dcomplete-out"
+    )]
     out: PathBuf,
     /// Depth formats: comma-separated subset of exr, npy, png16 (png16 = 16-bit millimetres).
     #[arg(long, value_name = "LIST")]

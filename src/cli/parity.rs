@@ -57,23 +57,53 @@ pub fn run(args: ParityArgs) -> i32 {
         Ok(w) => w,
         Err(e) => return fatal(e),
     };
-    let report = match pool.install(|| parity::run(&model, &input, &expected, args.tol)) {
+    let mut report = match pool.install(|| parity::run(&model, &input, &expected, args.tol)) {
         Ok(r) => r,
         Err(e) => return fatal(e),
     };
+    report.model = spec;
     if args.json {
         match serde_json::to_string(&report) {
             Ok(line) => println!("{line}"),
             Err(e) => return fatal(e),
         }
     } else {
-        println!("{report}");
+        print_table(&report);
     }
     if report.pass {
         EXIT_OK
     } else {
         EXIT_FRAME_FAILED
     }
+}
+
+/// One row per stage, then the verdict on the final outputs.
+fn print_table(report: &parity::ParityReport) {
+    println!(
+        "{:<18} {:<20} {:>11} {:>11} {:>11}",
+        "stage", "shape", "max abs", "mean abs", "rel"
+    );
+    for stage in &report.stages {
+        let judged = if report.final_stages.contains(&stage.name) {
+            " *"
+        } else {
+            ""
+        };
+        println!(
+            "{:<18} {:<20} {:>11.3e} {:>11.3e} {:>11.3e}{judged}",
+            stage.name,
+            format!("{:?}", stage.shape),
+            stage.max_abs,
+            stage.mean_abs,
+            stage.rel
+        );
+    }
+    let verdict = if report.pass { "PASS" } else { "FAIL" };
+    println!(
+        "{verdict}: final output(s) {} within max abs {:e}",
+        report.final_stages.join(", "),
+        report.tol
+    );
 }
 
 /// The `input` tensor of a parity input file.
