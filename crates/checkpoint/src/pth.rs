@@ -562,6 +562,47 @@ mod tests {
     }
 
     #[test]
+    fn mutated_pickles_of_a_real_checkpoint_never_panic() {
+        let path = Path::new(concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/../../fixtures/checkpoint/tiny_views_f16.pth"
+        ));
+        let bytes = std::fs::read(path).unwrap();
+        let mut archive = Archive::open(&bytes, path).unwrap();
+        let pickle = archive
+            .read(&format!("{}data.pkl", archive.prefix))
+            .unwrap();
+        let storage = archive.read(&format!("{}data/0", archive.prefix)).unwrap();
+        let (mut accepted, mut rejected) = (0, 0);
+        // Every seventh byte, two ways (all of them takes ~40 s).
+        for at in (0..pickle.len()).step_by(7) {
+            for flip in [0x01u8, 0xff] {
+                let mut p = pickle.clone();
+                p[at] ^= flip;
+                let outcome = run_pickle(&p, path, "data.pkl").and_then(|pk| {
+                    let refs = strip_module_prefix(find_state_dict(&pk.value, path)?);
+                    for (name, r) in refs {
+                        if r.storage.key == "0" {
+                            materialize(&storage, "data/0", &name, &r, true, path)?;
+                        }
+                    }
+                    Ok(())
+                });
+                if outcome.is_ok() {
+                    accepted += 1
+                } else {
+                    rejected += 1
+                }
+            }
+        }
+        println!(
+            "{} mutations: {accepted} accepted, {rejected} rejected",
+            accepted + rejected
+        );
+        assert!(rejected > 0 && accepted > 0);
+    }
+
+    #[test]
     fn gather_matches_naive_strided_indexing() {
         let values: Vec<f32> = (0..40).map(|i| i as f32).collect();
         // A transposed 3x4 view at offset 2 (stride (1, 3)), plus a 2x1x3 view with a zero stride.
