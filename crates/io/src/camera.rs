@@ -49,7 +49,7 @@ pub struct Intrinsics {
     pub cx: f64,
     /// Principal point row, pixels.
     pub cy: f64,
-    /// Skew (K[0][1]); 0 for `intrinsics.json`.
+    /// Skew (`K[0][1]`, multiplies y_d in u); 0 for `intrinsics.json`.
     pub skew: f64,
     /// The width the intrinsics hold for.
     pub width: u32,
