@@ -161,6 +161,12 @@ pub(crate) fn to_original(
     for (key, t) in hf {
         match map_key(&key) {
             Some(Target::Whole(name)) => {
+                if out.contains_key(&name) {
+                    return Err(Error::format(
+                        path,
+                        format!("tensor `{key}` maps to `{name}`, which another tensor already gave"),
+                    ));
+                }
                 out.insert(name, t);
             }
             Some(Target::QkvPart(name, which)) => {

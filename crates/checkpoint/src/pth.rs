@@ -1,6 +1,8 @@
-//! PyTorch `torch.save` zip archives: `<name>/data.pkl`, `<name>/data/<key>` storages and
-//! `<name>/byteorder`, decoded with the restricted pickle reader.
+//! PyTorch `torch.save` files, decoded with the restricted pickle reader: zip archives
+//! (`<name>/data.pkl`, `<name>/data/<key>` storages, `<name>/byteorder`) and the legacy
+//! format of back-to-back pickles followed by the raw storages.
 
+use std::collections::btree_map::Entry;
 use std::collections::BTreeMap;
 use std::io::Read;
 use std::path::Path;
@@ -61,15 +63,12 @@ fn read_zip(bytes: &[u8], path: &Path) -> Result<BTreeMap<String, RawTensor>, Er
     let mut tensors = BTreeMap::new();
     for (name, r) in refs {
         let record = format!("{}data/{}", archive.prefix, r.storage.key);
-        if !storages.contains_key(&r.storage.key) {
-            storages.insert(r.storage.key.clone(), archive.read(&record)?);
-        }
-        let storage = storages
-            .get(&r.storage.key)
-            .map(Vec::as_slice)
-            .unwrap_or(&[]);
+        let storage = match storages.entry(r.storage.key.clone()) {
+            Entry::Occupied(e) => e.into_mut(),
+            Entry::Vacant(e) => e.insert(archive.read(&record)?),
+        };
         let t = materialize(storage, &record, &name, &r, little_endian, path)?;
-        tensors.insert(name, t);
+        insert_unique(&mut tensors, name, t, path)?;
     }
     Ok(tensors)
 }
@@ -163,9 +162,28 @@ fn read_legacy(bytes: &[u8], path: &Path) -> Result<BTreeMap<String, RawTensor>,
             )
         })?;
         let t = materialize(storage, &record, &name, &r, little_endian, path)?;
-        tensors.insert(name, t);
+        insert_unique(&mut tensors, name, t, path)?;
     }
     Ok(tensors)
+}
+
+/// Adds a tensor; a key seen twice (e.g. `w` and `module.w`) is an error, not an overwrite.
+fn insert_unique(
+    tensors: &mut BTreeMap<String, RawTensor>,
+    name: String,
+    t: RawTensor,
+    path: &Path,
+) -> Result<(), Error> {
+    match tensors.entry(name) {
+        Entry::Vacant(e) => {
+            e.insert(t);
+            Ok(())
+        }
+        Entry::Occupied(e) => Err(Error::format(
+            path,
+            format!("tensor `{}` appears twice in the state dict", e.key()),
+        )),
+    }
 }
 
 /// Runs one pickle; refusals become [`Error::Unsafe`]. `what` names it in errors.
