@@ -152,6 +152,7 @@ fn report_json_has_the_issue_shape() {
 #[test]
 fn markdown_table_has_the_papers_layout() {
     let md = sample_report().to_markdown();
+    eprintln!("{md}");
     let table: Vec<&str> = md.lines().filter(|l| l.starts_with('|')).take(5).collect();
     assert_eq!(
         table[0],
