@@ -473,3 +473,50 @@ fn hf_config_fallbacks_and_relative_head() {
     let err = err.to_string();
     assert!(err.contains("num_heads"), "{err}");
 }
+
+#[test]
+fn full_size_vits_converts_losslessly_with_its_metadata() {
+    let vits = Path::new(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../../../shared/fixtures/vits/model.safetensors"
+    ));
+    if !vits.exists() {
+        println!("skipped: {} is absent", vits.display());
+        return;
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("vits.safetensors");
+    let s = convert(vits, &out, &PartialConfig::default()).unwrap();
+    assert_eq!((s.tensors, s.parameters), (239, 24_860_353));
+    assert_eq!(s.dtypes.keys().copied().collect::<Vec<_>>(), [DType::F16]);
+    let source = WeightMap::read_safetensors(vits).unwrap();
+    let written = load_checkpoint(&out).unwrap();
+    assert_same_tensors(&written.weights, vits, "vits");
+    // Every dcomplete key of the source comes back with the same JSON value, plus the hash.
+    for (k, v) in source
+        .metadata
+        .iter()
+        .filter(|(k, _)| k.starts_with("dcomplete."))
+    {
+        let got = &written.weights.metadata[k];
+        let same = got == v
+            || serde_json::from_str::<serde_json::Value>(got)
+                .ok()
+                .and_then(|g| g.as_f64())
+                == serde_json::from_str::<serde_json::Value>(v)
+                    .ok()
+                    .and_then(|w| w.as_f64());
+        assert!(same, "{k}: source {v}, converted {got}");
+    }
+    assert_eq!(
+        written.weights.metadata["dcomplete.source_sha256"],
+        load_checkpoint(vits).unwrap().sha256
+    );
+    // F16 in, F16 out: the file is no larger than the source plus metadata.
+    let (a, b) = (
+        std::fs::metadata(vits).unwrap().len(),
+        std::fs::metadata(&out).unwrap().len(),
+    );
+    println!("vits: source {a} bytes, converted {b} bytes");
+    assert!(b < a + 4096, "{b} vs {a}");
+}
