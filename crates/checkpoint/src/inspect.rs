@@ -33,8 +33,10 @@ pub struct InspectReport {
     pub dtypes: BTreeMap<DType, usize>,
     /// The file's metadata, all keys.
     pub metadata: BTreeMap<String, String>,
-    /// The resolved configuration, or why it cannot be resolved.
-    pub config: Result<ResolvedConfig, String>,
+    /// The resolved configuration (`None` if it does not resolve, see `config_error`).
+    pub config: Option<ResolvedConfig>,
+    /// Why the configuration does not resolve (e.g. a tiny model without `num_heads`).
+    pub config_error: Option<String>,
     /// Warnings from reading the sources.
     pub warnings: Vec<String>,
 }
@@ -79,7 +81,7 @@ pub struct ResolvedConfig {
 }
 
 /// Inspects a checkpoint (anything `load_checkpoint` reads). A configuration that does not
-/// resolve is reported in `config`, not as an error: the file itself was readable.
+/// resolve is reported in `config_error`, not as an error: the file itself was readable.
 pub fn inspect(path: &Path) -> Result<InspectReport, Error> {
     let ckpt = load_checkpoint(path)?;
     let in_channels = ckpt
@@ -94,12 +96,12 @@ pub fn inspect(path: &Path) -> Result<InspectReport, Error> {
         None => "unknown (no patch embedding)".to_owned(),
     };
     let mut warnings = ckpt.warnings.clone();
-    let config = match ckpt.build_model(&PartialConfig::default()) {
+    let (config, config_error) = match ckpt.build_model(&PartialConfig::default()) {
         Ok((model, more)) => {
             warnings.extend(more);
             let c = model.config();
             let dc = c.kind == dcomplete_net::ModelKind::Dc;
-            Ok(ResolvedConfig {
+            let resolved = ResolvedConfig {
                 embed_dim: c.embed_dim,
                 depth: c.depth,
                 num_heads: c.num_heads,
@@ -117,9 +119,10 @@ pub fn inspect(path: &Path) -> Result<InspectReport, Error> {
                 d_min: dc.then_some(c.d_min),
                 d_max: dc.then_some(c.d_max),
                 focal_reference: dc.then(|| c.focal_reference.name().to_owned()),
-            })
+            };
+            (Some(resolved), None)
         }
-        Err(e) => Err(e.to_string()),
+        Err(e) => (None, Some(e.to_string())),
     };
     Ok(InspectReport {
         path: ckpt.path,
@@ -133,6 +136,7 @@ pub fn inspect(path: &Path) -> Result<InspectReport, Error> {
         dtypes: ckpt.weights.dtype_counts(),
         metadata: ckpt.weights.metadata,
         config,
+        config_error,
         warnings,
     })
 }

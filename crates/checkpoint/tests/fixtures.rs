@@ -273,7 +273,8 @@ fn inspect_reports_layout_kind_and_config() {
     // A .pth without any config: readable, but the tiny (D, L) has no convention.
     let r = inspect(&ours("tiny_f16.pth")).unwrap();
     assert_eq!(r.format, FileFormat::TorchZip);
-    let why = r.config.unwrap_err();
+    assert!(r.config.is_none());
+    let why = r.config_error.unwrap();
     assert!(why.contains("num_heads"), "{why}");
 }
 
