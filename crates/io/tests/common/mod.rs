@@ -87,7 +87,7 @@ pub fn compare(what: &str, got: &[f64], want: &[f64], tol: f64) -> (f64, f64) {
     let mut first = None;
     for (i, (g, w)) in got.iter().zip(want).enumerate() {
         let d = (g - w).abs();
-        if !(d <= tol) && first.is_none() {
+        if (d > tol || d.is_nan()) && first.is_none() {
             first = Some((i, *g, *w));
         }
         max = max.max(d);
