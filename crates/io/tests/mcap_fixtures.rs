@@ -277,3 +277,39 @@ fn explicit_topics_are_checked() {
         .to_string();
     assert!(e.contains("sensor_msgs/msg/PointCloud2"), "{e}");
 }
+
+#[test]
+fn intrinsics_option_replaces_camera_info() {
+    use dcomplete_io::camera::{Distortion, Intrinsics};
+    // the fixture camera given at twice the resolution: scaled back to 320 x 240
+    let (fx, fy, cx, cy) = (262.5, 261.8, 158.7, 121.3);
+    let intr = Intrinsics {
+        fx: 2.0 * fx,
+        fy: 2.0 * fy,
+        cx: (cx + 0.5) * 2.0 - 0.5,
+        cy: (cy + 0.5) * 2.0 - 0.5,
+        skew: 0.0,
+        width: 640,
+        height: 480,
+        distortion: Distortion::PlumbBob([-0.21, 0.045, 0.0012, -0.0008, -0.004]),
+    };
+    let opts = ReplayOptions {
+        intrinsics: Some(intr),
+        ..ReplayOptions::default()
+    };
+    let (replay, frames) = frames(&shared("sample_ros2.mcap"), opts);
+    assert_eq!(replay.camera_info_topic(), None);
+    let i = frames[0].intrinsics;
+    assert_eq!((i.width, i.height), (320, 240));
+    assert!((i.fx - fx).abs() < 1e-12 && (i.cx - cx).abs() < 1e-12 && (i.cy - cy).abs() < 1e-12);
+    let want = gt("sample_ros2.gt.json");
+    for (f, w) in frames.iter().zip(want["frames"].as_array().unwrap()) {
+        compare_points(&f.stem, &f.points, w["points"].as_array().unwrap());
+    }
+    // /dcomplete/camera_info is built from the intrinsics: plumb_bob with its D, P = [K | 0]
+    let ci = &frames[0].depth_camera_info;
+    assert_eq!(ci.distortion_model, "plumb_bob");
+    assert_eq!(ci.d, vec![-0.21, 0.045, 0.0012, -0.0008, -0.004]);
+    assert_eq!(ci.p[0], i.fx);
+    assert_eq!(ci.header, frames[0].header);
+}

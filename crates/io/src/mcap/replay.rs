@@ -92,12 +92,6 @@ pub struct ReplayFrame {
     pub depth_camera_info: CameraInfo,
 }
 
-/// A camera_info message with its stamp.
-struct InfoMsg {
-    stamp: i64,
-    info: CameraInfo,
-}
-
 /// Topic, schema and decoding of one selected channel.
 #[derive(Debug, Clone)]
 pub(crate) struct Selected {
@@ -114,7 +108,9 @@ pub struct McapReplay {
     points: Selected,
     camera_info: Option<Selected>,
     /// camera_infos sorted by (stamp, log order)
-    infos: Vec<InfoMsg>,
+    infos: Vec<CameraInfo>,
+    /// their stamps
+    info_stamps: Vec<i64>,
     /// points messages in log order, stamps resolved
     clouds: Vec<(i64, PointCloud)>,
     stamps: StampIndex,
@@ -167,6 +163,7 @@ impl McapReplay {
             points,
             camera_info,
             infos: Vec::new(),
+            info_stamps: Vec::new(),
             clouds: Vec::new(),
             stamps: StampIndex::new(&[]),
             tf: TfTree::default(),
@@ -264,15 +261,17 @@ impl McapReplay {
         if let Some(sel) = self.camera_info.clone() {
             let wire = sel.typed.wire;
             let infos = self.decode_all(&sel, |d| ros::decode_camera_info(d, wire))?;
-            let mut infos: Vec<InfoMsg> = infos
+            let mut infos: Vec<(i64, CameraInfo)> = infos
                 .into_iter()
-                .map(|(m, info)| InfoMsg {
-                    stamp: self.stamp(info.header.stamp_ns, m.log_time, &sel.topic),
-                    info,
+                .map(|(m, info)| {
+                    (
+                        self.stamp(info.header.stamp_ns, m.log_time, &sel.topic),
+                        info,
+                    )
                 })
                 .collect();
-            infos.sort_by_key(|i| i.stamp); // stable: log order among equal stamps
-            self.infos = infos;
+            infos.sort_by_key(|i| i.0); // stable: log order among equal stamps
+            (self.info_stamps, self.infos) = infos.into_iter().unzip();
         }
         let sel = self.points.clone();
         let wire = sel.typed.wire;
@@ -346,7 +345,7 @@ impl McapReplay {
             // a bad first image fails as a frame (or is skipped) in pass 2
             Err(_) => return Ok(()),
         };
-        let info_frame = self.infos.first().map(|i| i.info.header.frame_id.as_str());
+        let info_frame = self.infos.first().map(|i| i.header.frame_id.as_str());
         let cam = self
             .camera_frame(&header.frame_id, info_frame)
             .ok_or_else(|| {
@@ -465,19 +464,8 @@ impl McapReplay {
     }
 
     /// The camera_info with the nearest stamp (ties: the earlier).
-    fn nearest_info(&self, t: i64) -> Option<&InfoMsg> {
-        let i = self.infos.partition_point(|x| x.stamp < t);
-        let after = self.infos.get(i);
-        // the first of the run of equal stamps before t
-        let before = i.checked_sub(1).map(|j| {
-            let s = self.infos[j].stamp;
-            &self.infos[self.infos.partition_point(|x| x.stamp < s)]
-        });
-        let dist = |x: &InfoMsg| (i128::from(x.stamp) - i128::from(t)).abs();
-        match (before, after) {
-            (Some(b), Some(a)) => Some(if dist(a) < dist(b) { a } else { b }),
-            (b, a) => b.or(a),
-        }
+    fn nearest_info(&self, t: i64) -> Option<&CameraInfo> {
+        nearest_stamp(&self.info_stamps, t).map(|i| &self.infos[i])
     }
 
     /// Intrinsics at the image's resolution and the `/dcomplete/camera_info` for the frame.
@@ -503,12 +491,12 @@ impl McapReplay {
                     .nearest_info(stamp)
                     .ok_or_else(|| Error::NoCameraInfo(sel.topic.clone()))?;
                 let (intr, notes) =
-                    ros::intrinsics_for_image(&msg.info, &sel.topic, self.opts.rectified, w, h)?;
+                    ros::intrinsics_for_image(msg, &sel.topic, self.opts.rectified, w, h)?;
                 if notes.unknown_model {
                     self.warn_once(format!("model {}", sel.topic), || {
                         format!(
                             "{}: unknown distortion model \"{}\" with zero D, used as none",
-                            sel.topic, msg.info.distortion_model
+                            sel.topic, msg.distortion_model
                         )
                     });
                 }
@@ -517,7 +505,7 @@ impl McapReplay {
                         format!("{}: image size {w} x {h} differs from the camera_info's; intrinsics rescaled", sel.topic)
                     });
                 }
-                let mut info = msg.info.clone();
+                let mut info = msg.clone();
                 if self.opts.rectified {
                     info.distortion_model = "plumb_bob".into();
                     info.d = vec![0.0; 5];
@@ -526,7 +514,7 @@ impl McapReplay {
                     intr,
                     info,
                     notes.k_changed,
-                    Some(msg.info.header.frame_id.clone()),
+                    Some(msg.header.frame_id.clone()),
                 )
             }
             (None, None) => return Err(Error::NoCameraInfo(self.image.topic.clone())),
@@ -640,6 +628,22 @@ impl McapReplay {
     }
 }
 
+/// Index of the stamp nearest to `t` in `sorted` (ascending; equal stamps in log order):
+/// ties between two stamps go to the earlier, among equal stamps to the first.
+fn nearest_stamp(sorted: &[i64], t: i64) -> Option<usize> {
+    let i = sorted.partition_point(|&s| s < t);
+    let dist = |j: usize| (i128::from(sorted[j]) - i128::from(t)).abs();
+    // the first of the run of equal stamps just before t
+    let before = i
+        .checked_sub(1)
+        .map(|j| sorted.partition_point(|&s| s < sorted[j]));
+    let after = (i < sorted.len()).then_some(i);
+    match (before, after) {
+        (Some(b), Some(a)) => Some(if dist(a) < dist(b) { a } else { b }),
+        (b, a) => b.or(a),
+    }
+}
+
 /// `/dcomplete/camera_info` contents from `--intrinsics` (spec/io.md 3.1).
 fn camera_info_from_intrinsics(i: &Intrinsics) -> CameraInfo {
     let (model, d): (&str, Vec<f64>) = match i.distortion {
@@ -662,5 +666,22 @@ fn camera_info_from_intrinsics(i: &Intrinsics) -> CameraInfo {
         binning_x: 0,
         binning_y: 0,
         roi: RegionOfInterest::default(),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::nearest_stamp;
+
+    #[test]
+    fn nearest_camera_info_stamp() {
+        let s = [10, 20, 20, 30, 40];
+        // naive: smallest distance, then smallest stamp, then first index
+        let naive = |t: i64| (0..s.len()).min_by_key(|&i| ((s[i] - t).abs(), s[i], i));
+        for t in 0..50 {
+            assert_eq!(nearest_stamp(&s, t), naive(t), "t = {t}");
+        }
+        assert_eq!(nearest_stamp(&s, 25), Some(1));
+        assert_eq!(nearest_stamp(&[], 5), None);
     }
 }
