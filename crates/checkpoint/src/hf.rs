@@ -4,6 +4,7 @@
 use std::collections::BTreeMap;
 use std::path::Path;
 
+use dcomplete_net::{HeadActivation, PartialConfig};
 use serde_json::Value;
 
 use crate::raw::{DType, RawTensor};
@@ -267,26 +268,18 @@ fn shape_facts(t: &BTreeMap<String, RawTensor>) -> BTreeMap<&'static str, Value>
     m
 }
 
-/// The hyperparameters an HF config gives (spec 8.3), already validated.
-#[derive(Debug, Default, PartialEq)]
-pub(crate) struct HfSettings {
-    pub num_heads: Option<usize>,
-    pub intermediate_layers: Option<[usize; 4]>,
-    /// `true` for sigmoid (`"metric"` with max_depth 1), `false` for ReLU (`"relative"`).
-    pub sigmoid_head: Option<bool>,
-}
-
 /// `true` if a parsed `config.json` is a Hugging Face Depth Anything config.
 pub(crate) fn is_hf_config(v: &Value) -> bool {
     v.get("model_type").and_then(Value::as_str) == Some("depth_anything")
 }
 
-/// Validates an HF `config.json` against spec 8.3 and the (original-layout) weights.
+/// Validates an HF `config.json` against spec 8.3 and the (original-layout) weights; returns
+/// what it gives: heads, intermediate layers and head activation.
 pub(crate) fn read_config(
     v: &Value,
     tensors: &BTreeMap<String, RawTensor>,
     path: &Path,
-) -> Result<HfSettings, Error> {
+) -> Result<PartialConfig, Error> {
     let err = |field: &str, reason: String| Error::config(path, field, reason);
     let shapes = shape_facts(tensors);
     let backbone = match v.get("backbone_config") {
@@ -371,7 +364,7 @@ pub(crate) fn read_config(
             return Err(err(&name, format!("{got} {what}")));
         }
     }
-    let mut out = HfSettings::default();
+    let mut out = PartialConfig::default();
     if let Some((name, x)) = field("backbone_config.num_attention_heads") {
         out.num_heads = Some(
             x.as_u64()
@@ -394,11 +387,11 @@ pub(crate) fn read_config(
         (None, None) => None,
     };
     if let Some((name, x)) = field("depth_estimation_type") {
-        out.sigmoid_head = Some(match x.as_str() {
-            Some("relative") => false,
+        out.head = Some(match x.as_str() {
+            Some("relative") => HeadActivation::Relu,
             Some("metric") => match field("max_depth") {
-                None => true,
-                Some((_, m)) if m.as_f64() == Some(1.0) => true,
+                None => HeadActivation::Sigmoid,
+                Some((_, m)) if m.as_f64() == Some(1.0) => HeadActivation::Sigmoid,
                 Some((mname, m)) => {
                     return Err(err(
                         &mname,

@@ -3,7 +3,7 @@
 
 use std::path::{Path, PathBuf};
 
-use dcomplete_net::{DepthModel, HeadActivation, PartialConfig};
+use dcomplete_net::{DepthModel, PartialConfig};
 use sha2::{Digest, Sha256};
 
 use crate::fetch::{self, FetchOptions};
@@ -156,19 +156,7 @@ fn beside_config(
             );
             return Ok((PartialConfig::default(), PartialConfig::default(), vec![w]));
         }
-        let s = hf::read_config(&value, &weights.tensors, &path)?;
-        let config = PartialConfig {
-            num_heads: s.num_heads,
-            intermediate_layers: s.intermediate_layers,
-            head: s.sigmoid_head.map(|sigmoid| {
-                if sigmoid {
-                    HeadActivation::Sigmoid
-                } else {
-                    HeadActivation::Relu
-                }
-            }),
-            ..PartialConfig::default()
-        };
+        let config = hf::read_config(&value, &weights.tensors, &path)?;
         return Ok((PartialConfig::default(), config, Vec::new()));
     }
     let (config, warnings) =
