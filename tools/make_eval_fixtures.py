@@ -8,7 +8,8 @@ colour type and bit depth can be produced, including palette and grey+alpha), th
 image OpenCV derives from each (`cvtColor(imread(path, IMREAD_COLOR), COLOR_BGR2GRAY)`) as
 binary PGM (`<stem>.grey.pgm`), and fixtures/eval/corners.json with the corner lists of
 `goodFeaturesToTrack(grey, maxCorners, qualityLevel, minDistance, blockSize=3,
-useHarrisDetector=False)` for several parameter sets.
+useHarrisDetector=False)` for several parameter sets, and for a few images the raw
+`cornerMinEigenVal(grey, 3, 3)` map (`<stem>.eig.f32`, little-endian f32, row-major).
 
 The checkerboard image has many exactly tied responses: it pins OpenCV's tie order.
 """
@@ -32,6 +33,9 @@ PARAMS = [
     (7, 0.3, 0.5),
     (40, 0.02, 2.5),
 ]
+
+# Images whose cornerMinEigenVal map is stored (raw little-endian f32, row-major).
+EIG_MAPS = {"tex_rgb", "grey_alpha", "palette"}
 
 
 def write_png(path, arr, colour_type, bit_depth, palette=None):
@@ -133,11 +137,19 @@ def main():
         h, w = grey.shape
         with open(os.path.join(IMAGES, stem + ".grey.pgm"), "wb") as f:
             f.write(b"P5\n%d %d\n255\n" % (w, h) + grey.tobytes())
+        eig_file = None
+        if stem in EIG_MAPS:
+            # cornerMinEigenVal bit for bit: pins the rounding of every step (FMA or not,
+            # vector blocks and scalar tails), which the corner lists alone rarely expose.
+            eig_file = stem + ".eig.f32"
+            eig = cv2.cornerMinEigenVal(grey, 3, 3).astype("<f4")
+            with open(os.path.join(IMAGES, eig_file), "wb") as f:
+                f.write(eig.tobytes())
         runs = [
             {"max_corners": m, "quality": q, "min_distance": d, "corners": corners(grey, m, q, d)}
             for (m, q, d) in PARAMS
         ]
-        entries.append({"image": stem + ".png", "grey": stem + ".grey.pgm", "width": w, "height": h, "runs": runs})
+        entries.append({"image": stem + ".png", "grey": stem + ".grey.pgm", "width": w, "height": h, "eig": eig_file, "runs": runs})
         print(stem, w, h, [len(r["corners"]) for r in runs])
     doc = {
         "generator": "tools/make_eval_fixtures.py",

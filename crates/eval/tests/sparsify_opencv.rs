@@ -3,7 +3,7 @@
 
 use std::path::PathBuf;
 
-use dcomplete_eval::sparsify::{good_features_to_track, read_grey};
+use dcomplete_eval::sparsify::{corner_min_eigenvalues, good_features_to_track, read_grey};
 
 fn fixtures() -> PathBuf {
     PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/../../fixtures/eval"))
@@ -68,6 +68,22 @@ fn grey_matches_opencv_imread_cvtcolor() {
                 expected[first]
             );
         }
+        // Decoder and detector together: the CLI defaults' corners of the decoded image.
+        let run = &entry["runs"][0];
+        assert_eq!(run["max_corners"], 100);
+        let got = good_features_to_track(&grey.data, w, h, 100, 0.01, 10.0);
+        let want: Vec<(u32, u32)> = run["corners"]
+            .as_array()
+            .expect("corners")
+            .iter()
+            .map(|c| {
+                (
+                    c[0].as_u64().expect("u") as u32,
+                    c[1].as_u64().expect("v") as u32,
+                )
+            })
+            .collect();
+        assert_eq!(got, want, "{image}: corners of the decoded grey image");
     }
 }
 
@@ -118,4 +134,54 @@ fn corners_match_opencv_good_features_to_track() {
         runs_checked >= 30 && corners_checked > 1000,
         "{runs_checked} runs, {corners_checked} corners"
     );
+}
+
+#[test]
+fn min_eigenvalues_match_opencv_bit_for_bit() {
+    let doc = corners_json();
+    let mut maps = 0;
+    for entry in doc["images"].as_array().expect("images") {
+        let Some(eig_file) = entry["eig"].as_str() else {
+            continue;
+        };
+        let (w, h, grey) = read_pgm(
+            &fixtures()
+                .join("images")
+                .join(entry["grey"].as_str().expect("grey")),
+        );
+        let bytes = std::fs::read(fixtures().join("images").join(eig_file)).expect("eig map");
+        let want: Vec<f32> = bytes
+            .chunks_exact(4)
+            .map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]))
+            .collect();
+        let got = corner_min_eigenvalues(&grey, w, h).expect("shape");
+        assert_eq!(got.len(), want.len(), "{eig_file}: size");
+        let differing: Vec<usize> = (0..got.len())
+            .filter(|&i| got[i].to_bits() != want[i].to_bits())
+            .collect();
+        let max_abs = got
+            .iter()
+            .zip(&want)
+            .map(|(g, w)| (g - w).abs())
+            .fold(0f32, f32::max);
+        if let Some(&i) = differing.first() {
+            panic!(
+                "{eig_file}: {} of {} values differ (max abs {max_abs:e}); first at (u {}, v {}): {:e} vs OpenCV {:e}",
+                differing.len(),
+                got.len(),
+                i % w,
+                i / w,
+                got[i],
+                want[i]
+            );
+        }
+        maps += 1;
+    }
+    assert_eq!(maps, 3);
+    assert_eq!(
+        corner_min_eigenvalues(&[7], 1, 1).expect("1x1"),
+        vec![0.0],
+        "flat 1x1 image"
+    );
+    assert!(corner_min_eigenvalues(&[0; 3], 2, 2).is_err());
 }

@@ -14,9 +14,11 @@ const K0: f32 = 2.0 * K1;
 /// multiply-adds; the remaining columns of a row take the scalar path without them.
 const ROW_BLOCK: usize = 32;
 
-/// BORDER_REFLECT_101 for an index at most one step outside `0..n` (n >= 2).
+/// BORDER_REFLECT_101 for an index at most one step outside `0..n` (n >= 1).
 fn reflect(i: isize, n: usize) -> usize {
-    if i < 0 {
+    if n == 1 {
+        0
+    } else if i < 0 {
         (-i) as usize
     } else if i as usize >= n {
         2 * n - 2 - i as usize
@@ -89,8 +91,15 @@ fn box3(src: &[f32], w: usize, h: usize) -> Vec<f32> {
     out
 }
 
-/// `cornerMinEigenVal(grey, blockSize = 3, ksize = 3)`: the smaller eigenvalue of the 3x3
-/// box-summed structure tensor of the Sobel derivatives. Needs w, h >= 2.
+/// OpenCV's `cornerMinEigenVal(grey, blockSize = 3, ksize = 3)` (the Shi-Tomasi response):
+/// the smaller eigenvalue of the 3x3 box-summed structure tensor of the Sobel derivatives,
+/// bit for bit. `grey` is row-major `w x h`.
+pub fn corner_min_eigenvalues(grey: &[u8], w: usize, h: usize) -> Result<Vec<f32>, crate::Error> {
+    crate::error::check_shape("grey image", grey.len(), w, h)?;
+    Ok(min_eigenvalues(grey, w, h))
+}
+
+/// [`corner_min_eigenvalues`] on a slice of the right length.
 fn min_eigenvalues(grey: &[u8], w: usize, h: usize) -> Vec<f32> {
     let (dx, dy) = sobel(grey, w, h);
     let product = |a: &[f32], b: &[f32]| a.iter().zip(b).map(|(a, b)| a * b).collect::<Vec<f32>>();

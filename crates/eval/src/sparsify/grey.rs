@@ -32,7 +32,12 @@ fn reduce16(v: u16) -> u8 {
 }
 
 /// Decodes an image (PNG or JPEG) to OpenCV's grey: grey images as they are, colour through
-/// [`bgr_to_grey`], alpha ignored, 16-bit samples shifted right by 8. `name` labels errors.
+/// [`bgr_to_grey`], alpha ignored, 16-bit samples shifted right by 8, palettes and low bit
+/// depths expanded as libpng does. `name` labels errors.
+///
+/// Two deliberate departures from `imread`: EXIF orientation is ignored (spec/pipeline.md
+/// 1.1: points must refer to the stored pixel grid that `infer` uses), and JPEGs are
+/// decoded by the `image` crate, which can differ from libjpeg-turbo by a few levels (1.1).
 pub fn decode_grey(bytes: &[u8], name: &str) -> Result<GreyImage, Error> {
     let fail = |reason: String| Error::Image {
         file: name.to_string(),

@@ -9,7 +9,7 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::Serialize;
 
-pub use corners::good_features_to_track;
+pub use corners::{corner_min_eigenvalues, good_features_to_track};
 pub use grey::{decode_grey, read_grey, GreyImage};
 
 use crate::metrics::is_valid_gt;
