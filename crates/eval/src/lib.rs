@@ -11,6 +11,13 @@
 //! The functions work on in-memory maps (row-major `&[f32]` with their width and height);
 //! reading the files is the caller's job (`dcomplete_io::depth::read_depth`), except the
 //! grey image of `sparsify`, which follows OpenCV's `imread` ([`sparsify::decode_grey`]).
+//!
+//! Typical use by `dcomplete eval`: `Report::new(methods)`; per dataset `add_dataset`; per
+//! frame read the GT (no valid pixel or unreadable: `exclude_frame`), then per method
+//! `score_frame(prediction, GT)` (status `Ok`) or `score_missing(GT)` (`Missing`, `Failed`)
+//! and `add_frame`; finally `Report::write(dir, plot)`.
+
+#![warn(missing_docs)]
 
 pub mod baselines;
 mod error;
