@@ -73,7 +73,7 @@ fn points_are_usable_distinct_corners_and_reproducible() {
         for p in &s.points {
             assert!(corners.contains(&(p.u, p.v)), "{p:?} is a corner");
             assert!(p.u >= 24 && p.v < 56, "{p:?} has usable GT");
-            assert_eq!(p.depth, depth[p.v as usize * 96 + p.u as usize]);
+            assert_eq!(p.depth, f64::from(depth[p.v as usize * 96 + p.u as usize]));
             assert!(seen.insert((p.u, p.v)), "drawn without replacement");
         }
         assert_eq!(
@@ -116,7 +116,7 @@ fn gt_of_another_size_is_sampled_at_the_scaled_pixel() {
     assert!(!s.points.is_empty());
     for p in &s.points {
         let (gx, gy) = ((p.u as usize * 2 + 1) / 4, (p.v as usize * 2 + 1) / 4);
-        assert_eq!(p.depth, depth[gy * 48 + gx], "{p:?}");
+        assert_eq!(p.depth, f64::from(depth[gy * 48 + gx]), "{p:?}");
     }
 }
 
@@ -157,7 +157,7 @@ fn noise_multiplies_by_a_factor_in_range() {
         .filter(|(n, c)| n.depth != c.depth)
         .count();
     for (n, c) in noisy.points.iter().zip(&clean.points) {
-        let f = f64::from(n.depth) / f64::from(c.depth);
+        let f = n.depth / c.depth;
         assert!((0.9 - 1e-6..=1.1 + 1e-6).contains(&f), "factor {f}");
     }
     assert!(

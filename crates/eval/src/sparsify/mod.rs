@@ -64,8 +64,10 @@ pub struct SparsePoint {
     pub u: u32,
     /// Row.
     pub v: u32,
-    /// Depth (the GT value, times the noise factor when noise was applied), metres.
-    pub depth: f32,
+    /// Depth in metres: the GT value (f32 widened exactly to f64), times the noise factor
+    /// (in f64) when noise was applied. Kept in f64 so that the CSV's shortest round-trip
+    /// text parses back to exactly this value, and a noiseless depth to exactly the GT's.
+    pub depth: f64,
 }
 
 /// The points of one frame.
@@ -127,7 +129,11 @@ pub fn sparsify_frame(
         .filter_map(|(u, v)| {
             let g = gt_at(u, v)?;
             let usable = is_valid_gt(g) && (opts.d_min..=opts.d_max).contains(&f64::from(g));
-            usable.then_some(SparsePoint { u, v, depth: g })
+            usable.then_some(SparsePoint {
+                u,
+                v,
+                depth: f64::from(g),
+            })
         })
         .collect();
     let count = candidates.len();
@@ -145,7 +151,7 @@ pub fn sparsify_frame(
         for p in &mut candidates {
             if rng.random::<f64>() < opts.noise_prob {
                 let factor = low + (high - low) * rng.random::<f64>();
-                p.depth = (f64::from(p.depth) * factor) as f32;
+                p.depth *= factor;
             }
         }
     }
