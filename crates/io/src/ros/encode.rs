@@ -114,10 +114,14 @@ mod tests {
             step: 4,
             data: &data,
         };
-        assert_eq!(
-            decode_image_msg(&encode_image(&img).unwrap(), Wire::Cdr).unwrap(),
-            img
-        );
+        let bytes = encode_image(&img).unwrap();
+        assert_eq!(decode_image_msg(&bytes, Wire::Cdr).unwrap(), img);
+        for cut in 0..bytes.len() {
+            assert!(
+                decode_image_msg(&bytes[..cut], Wire::Cdr).is_err(),
+                "cut {cut}"
+            );
+        }
         let c = CompressedImage {
             header: h.clone(),
             format: "png".into(),
