@@ -5,7 +5,6 @@ use rayon::prelude::*;
 use crate::config::{HeadActivation, ModelConfig};
 use crate::error::Result;
 use crate::ops::conv::{Conv2d, ConvTranspose};
-use crate::ops::gemm::{matmul, MatRef};
 use crate::ops::math::{relu_inplace, sigmoid_inplace};
 use crate::ops::{upsample_planes, Planes};
 use crate::trace::{Phase, Trace};
@@ -15,19 +14,13 @@ use crate::weights::Scope;
 fn conv(vb: &mut Scope, name: &str, dims: [usize; 3], stride: usize, bias: bool) -> Result<Conv2d> {
     let [cout, cin, k] = dims;
     let mut vb = vb.pp(name);
-    Ok(Conv2d {
-        weight: vb.get("weight", &[cout, cin, k, k])?,
-        bias: if bias {
-            Some(vb.get("bias", &[cout])?)
-        } else {
-            None
-        },
-        cin,
-        cout,
-        k,
-        stride,
-        pad: k / 2,
-    })
+    let weight = vb.get("weight", &[cout, cin, k, k])?;
+    let bias = if bias {
+        Some(vb.get("bias", &[cout])?)
+    } else {
+        None
+    };
+    Ok(Conv2d::new(&weight, bias, cin, cout, k, stride, k / 2))
 }
 
 /// Residual conv unit: `y + conv2(ReLU(conv1(ReLU(y))))`.
@@ -244,27 +237,7 @@ impl Decoder {
     }
 }
 
-/// 1x1 projection of token features `[H_p W_p, D]` to planes `[C_k, H_p, W_p]`: the
-/// token-major features are read transposed, so no `[D, H_p, W_p]` copy is made.
+/// 1x1 projection of token features `[H_p W_p, D]` to planes `[C_k, H_p, W_p]`.
 fn project(conv: &Conv2d, feature: &[f32], hp: usize, wp: usize) -> Planes {
-    let n = hp * wp;
-    let d = conv.cin;
-    let mut out = vec![0.0; conv.cout * n];
-    if let Some(bias) = &conv.bias {
-        for (row, &b) in out.chunks_exact_mut(n).zip(bias) {
-            row.fill(b);
-        }
-    }
-    matmul(
-        conv.cout,
-        n,
-        d,
-        MatRef::rows(&conv.weight, d),
-        MatRef::transposed(feature, d),
-        &mut out,
-        n,
-        true,
-        true,
-    );
-    Planes::new(conv.cout, hp, wp, out)
+    Planes::new(conv.cout, hp, wp, conv.forward_tokens(feature, hp * wp))
 }

@@ -6,9 +6,8 @@ use crate::config::ModelConfig;
 use crate::error::Result;
 use crate::ops::attention::attention;
 use crate::ops::conv::PatchEmbed;
-use crate::ops::math::gelu_inplace;
 use crate::ops::norm::LayerNorm;
-use crate::ops::{bicubic_pos_embed, Linear};
+use crate::ops::{bicubic_pos_embed, Epilogue, Linear};
 use crate::trace::{Phase, Trace};
 use crate::weights::Scope;
 
@@ -46,10 +45,8 @@ fn layer_norm(vb: &mut Scope, name: &str, d: usize) -> Result<LayerNorm> {
 
 fn linear(vb: &mut Scope, name: &str, out: usize, inp: usize) -> Result<Linear> {
     let mut vb = vb.pp(name);
-    Ok(Linear {
-        weight: vb.get("weight", &[out, inp])?,
-        bias: vb.get("bias", &[out])?,
-    })
+    let weight = vb.get("weight", &[out, inp])?;
+    Ok(Linear::new(&weight, vb.get("bias", &[out])?))
 }
 
 /// Working buffers of the blocks, allocated once per forward pass.
@@ -57,7 +54,6 @@ struct Buffers {
     normed: Vec<f32>,
     qkv: Vec<f32>,
     heads: Vec<f32>,
-    branch: Vec<f32>,
     hidden: Vec<f32>,
 }
 
@@ -69,12 +65,8 @@ impl Encoder {
         let pos_embed = vb.get("pos_embed", &[1, 1 + g * g, d])?;
         vb.get_optional("mask_token", &[1, d])?;
         let mut pe = vb.pp("patch_embed.proj");
-        let patch = PatchEmbed {
-            weight: pe.get("weight", &[d, cfg.in_channels, p, p])?,
-            bias: pe.get("bias", &[d])?,
-            cin: cfg.in_channels,
-            patch: p,
-        };
+        let weight = pe.get("weight", &[d, cfg.in_channels, p, p])?;
+        let patch = PatchEmbed::new(&weight, pe.get("bias", &[d])?, cfg.in_channels, p);
         let mut blocks = Vec::new();
         for i in 0..cfg.depth {
             let mut b = vb.pp(&format!("blocks.{i}"));
@@ -124,7 +116,6 @@ impl Encoder {
             normed: vec![0.0; t * d],
             qkv: vec![0.0; t * 3 * d],
             heads: vec![0.0; t * d],
-            branch: vec![0.0; t * d],
             hidden: vec![0.0; t * m],
         };
         let mut features: [Vec<f32>; 4] = Default::default();
@@ -149,33 +140,14 @@ impl Encoder {
         let t = z.len() / d;
         trace.timed(Phase::EncoderOther, || b.norm1.forward(z, &mut buf.normed));
         trace.timed(Phase::Attention, || {
-            b.qkv.forward(&buf.normed, &mut buf.qkv);
+            b.qkv.forward(&buf.normed, &mut buf.qkv, Epilogue::Store);
             attention(&buf.qkv, t, d, self.heads, &mut buf.heads);
-            b.proj.forward(&buf.heads, &mut buf.branch);
+            b.proj.forward(&buf.heads, z, Epilogue::AddScaled(&b.ls1));
         });
-        trace.timed(Phase::EncoderOther, || {
-            add_scaled(z, &buf.branch, &b.ls1);
-            b.norm2.forward(z, &mut buf.normed);
-        });
+        trace.timed(Phase::EncoderOther, || b.norm2.forward(z, &mut buf.normed));
         trace.timed(Phase::Mlp, || {
-            b.fc1.forward(&buf.normed, &mut buf.hidden);
-            buf.hidden.par_chunks_mut(4096).for_each(gelu_inplace);
-            b.fc2.forward(&buf.hidden, &mut buf.branch);
+            b.fc1.forward(&buf.normed, &mut buf.hidden, Epilogue::Gelu);
+            b.fc2.forward(&buf.hidden, z, Epilogue::AddScaled(&b.ls2));
         });
-        trace.timed(Phase::EncoderOther, || add_scaled(z, &buf.branch, &b.ls2));
     }
-}
-
-/// `z += gamma (.) branch`, row by row (LayerScale residual).
-fn add_scaled(z: &mut [f32], branch: &[f32], gamma: &[f32]) {
-    let d = gamma.len();
-    z.par_chunks_mut(d * 64)
-        .zip(branch.par_chunks(d * 64))
-        .for_each(|(z, br)| {
-            for (zr, br) in z.chunks_exact_mut(d).zip(br.chunks_exact(d)) {
-                for ((v, &a), &g) in zr.iter_mut().zip(br).zip(gamma) {
-                    *v += g * a;
-                }
-            }
-        });
 }

@@ -16,6 +16,12 @@ mod tensor;
 mod trace;
 mod weights;
 
+/// The GEMM kernel, exposed for `benches/gemm.rs` only; not part of the supported API.
+#[doc(hidden)]
+pub mod bench_support {
+    pub use crate::ops::gemm::{gemm_packed, pack_a, pack_b, packed_a_len, packed_b_len, MatRef};
+}
+
 pub use config::{FocalReference, HeadActivation, ModelConfig, ModelKind, PartialConfig};
 pub use error::{Error, Result};
 pub use model::DepthModel;

@@ -104,6 +104,11 @@ impl DepthModel {
         self.run(input, Trace::new(Some(sink), phases))
     }
 
+    /// [`forward`](Self::forward), adding per-phase wall times to `phases` (no stage copies).
+    pub fn forward_timed(&self, input: &Tensor, phases: &mut PhaseTimes) -> Result<Tensor> {
+        self.run(input, Trace::new(None, Some(phases)))
+    }
+
     fn run(&self, input: &Tensor, mut trace: Trace) -> Result<Tensor> {
         let (h, w) = self.check_input(input)?;
         let p = self.config.patch_size;

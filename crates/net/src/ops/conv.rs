@@ -1,30 +1,20 @@
-//! Convolutions as GEMMs: Conv2d by banded im2col, ConvTranspose2d with kernel = stride as
-//! GEMM + scatter, and the patch embedding (conv PxP stride P) as patch gather + GEMM.
+//! Convolutions as GEMMs on packed operands: Conv2d with its weight packed at load and the
+//! im2col of each pixel band written straight into the packed GEMM layout; ConvTranspose2d
+//! (kernel = stride) as a 1x1 GEMM plus scatter; the patch embedding as patch gather + GEMM.
 
 use rayon::prelude::*;
 
-use super::gemm::{matmul, matmul_raw, MatRef};
-use super::Planes;
+use super::gemm::{gemm_packed_raw, pack_a, pack_b, packed_a_len, packed_b_len, MatRef, NR};
+use super::scratch::with_scratch;
+use super::{Epilogue, Linear, Planes};
 
-/// Output pixels per im2col band: the band's column buffer (`C_in k^2` rows) stays a few
-/// MB, and bands are the unit of parallel work.
-const BAND_PIXELS: usize = 2048;
-
-/// A Conv2d (cross-correlation) with square kernel, weight `[C_out, C_in * k * k]`.
-pub(crate) struct Conv2d {
-    pub weight: Vec<f32>,
-    pub bias: Option<Vec<f32>>,
-    pub cin: usize,
-    pub cout: usize,
-    pub k: usize,
-    pub stride: usize,
-    pub pad: usize,
-}
+/// Output pixels per parallel band (a multiple of the micro-tile width).
+const BAND_PIXELS: usize = 8 * NR;
 
 /// Output pointer shared by the band tasks; each writes a disjoint set of columns.
 #[derive(Clone, Copy)]
 struct SharedOut(*mut f32);
-// SAFETY: used only to hand disjoint output columns to parallel tasks (see `forward_into`).
+// SAFETY: used only to hand disjoint output columns to parallel tasks (see `band_gemm`).
 unsafe impl Send for SharedOut {}
 unsafe impl Sync for SharedOut {}
 
@@ -35,7 +25,95 @@ impl SharedOut {
     }
 }
 
+/// A weight `[m, k]` packed once as the GEMM's left operand.
+pub(crate) struct PackedWeight {
+    data: Vec<f32>,
+    m: usize,
+    k: usize,
+}
+
+impl PackedWeight {
+    fn new(weight: &[f32], m: usize, k: usize) -> Self {
+        let mut data = vec![0.0; packed_a_len(m, k)];
+        pack_a(MatRef::rows(weight, k), m, k, &mut data);
+        PackedWeight { data, m, k }
+    }
+
+    /// `out[m, n] (+)= W B + bias` where `fill(first column, columns, packed)` writes
+    /// columns of `B` (`k x n`) in the packed layout; parallel over column bands.
+    pub fn band_gemm<F>(
+        &self,
+        n: usize,
+        bias: Option<&[f32]>,
+        out: &mut [f32],
+        accumulate: bool,
+        fill: F,
+    ) where
+        F: Fn(usize, usize, &mut [f32]) + Sync,
+    {
+        assert_eq!(out.len(), self.m * n, "band gemm output size");
+        let dst = SharedOut(out.as_mut_ptr());
+        (0..n.div_ceil(BAND_PIXELS))
+            .into_par_iter()
+            .for_each(|band| {
+                let c0 = band * BAND_PIXELS;
+                let cols = BAND_PIXELS.min(n - c0);
+                with_scratch(packed_b_len(self.k, cols), 0, |packed, _| {
+                    fill(c0, cols, packed);
+                    // SAFETY: band `band` touches only columns [c0, c0 + cols) of the `m` rows of
+                    // `out`, disjoint from every other band; `out` outlives the loop.
+                    unsafe {
+                        let base = dst.get().add(c0);
+                        for o in 0..self.m {
+                            let row = std::slice::from_raw_parts_mut(base.add(o * n), cols);
+                            let b = bias.map_or(0.0, |b| b[o]);
+                            if accumulate {
+                                row.iter_mut().for_each(|v| *v += b);
+                            } else {
+                                row.fill(b);
+                            }
+                        }
+                        gemm_packed_raw(self.m, cols, self.k, &self.data, packed, base, n, true);
+                    }
+                });
+            });
+    }
+}
+
+/// A Conv2d (cross-correlation) with square kernel; checkpoint weight `[C_out, C_in, k, k]`.
+pub(crate) struct Conv2d {
+    weight: PackedWeight,
+    bias: Option<Vec<f32>>,
+    pub cin: usize,
+    pub cout: usize,
+    k: usize,
+    stride: usize,
+    pad: usize,
+}
+
 impl Conv2d {
+    /// Packs the checkpoint weight.
+    pub fn new(
+        weight: &[f32],
+        bias: Option<Vec<f32>>,
+        cin: usize,
+        cout: usize,
+        k: usize,
+        stride: usize,
+        pad: usize,
+    ) -> Self {
+        let weight = PackedWeight::new(weight, cout, cin * k * k);
+        Conv2d {
+            weight,
+            bias,
+            cin,
+            cout,
+            k,
+            stride,
+            pad,
+        }
+    }
+
     /// Output size `floor((n + 2 pad - k) / stride) + 1` per axis.
     pub fn out_size(&self, h: usize, w: usize) -> (usize, usize) {
         let f = |n: usize| (n + 2 * self.pad - self.k) / self.stride + 1;
@@ -55,81 +133,85 @@ impl Conv2d {
     pub fn forward_into(&self, x: &Planes, relu_input: bool, out: &mut [f32], accumulate: bool) {
         assert_eq!(x.c, self.cin, "conv input channels");
         let (oh, ow) = self.out_size(x.h, x.w);
-        let plane = oh * ow;
-        assert_eq!(out.len(), self.cout * plane, "conv output size");
-        for (o, row) in out.chunks_exact_mut(plane).enumerate() {
-            let b = self.bias.as_ref().map_or(0.0, |b| b[o]);
-            if accumulate {
-                row.iter_mut().for_each(|v| *v += b);
-            } else {
-                row.fill(b);
-            }
-        }
-        let kk = self.cin * self.k * self.k;
-        let weight = MatRef::rows(&self.weight, kk);
+        let bias = self.bias.as_deref();
         if self.k == 1 && self.stride == 1 && self.pad == 0 && !relu_input {
             // A 1x1 convolution is a plain GEMM on the input planes.
-            matmul(
-                self.cout,
-                plane,
-                kk,
-                weight,
-                MatRef::rows(&x.data, plane),
-                out,
-                plane,
-                true,
-                true,
-            );
+            let hw = x.h * x.w;
+            self.weight
+                .band_gemm(hw, bias, out, accumulate, |c0, cols, packed| {
+                    pack_b(MatRef::rows(&x.data[c0..], hw), self.cin, cols, packed)
+                });
             return;
         }
-        let band_rows = (BAND_PIXELS / ow).clamp(1, oh);
-        let bands = oh.div_ceil(band_rows);
-        let dst = SharedOut(out.as_mut_ptr());
-        (0..bands)
-            .into_par_iter()
-            .for_each_init(Vec::new, |col, band| {
-                let y0 = band * band_rows;
-                let y1 = (y0 + band_rows).min(oh);
-                let pixels = (y1 - y0) * ow;
-                col.resize(kk * pixels, 0.0);
-                self.im2col(x, relu_input, y0, y1, ow, col);
-                // SAFETY: band `band` writes only columns [y0 * ow, y1 * ow) of each of the
-                // `cout` rows of `out`, disjoint from every other band; `out` outlives the loop.
-                unsafe {
-                    matmul_raw(
-                        self.cout,
-                        pixels,
-                        kk,
-                        weight,
-                        MatRef::rows(col, pixels),
-                        dst.get().add(y0 * ow),
-                        plane,
-                        true,
-                        bands == 1,
-                    );
-                }
+        self.weight
+            .band_gemm(oh * ow, bias, out, accumulate, |c0, cols, packed| {
+                self.im2col_packed(x, relu_input, ow, c0, cols, packed)
             });
     }
 
-    /// Column matrix `[C_in k k, (y1 - y0) ow]` of output rows `y0..y1`, zero outside `x`.
-    fn im2col(&self, x: &Planes, relu: bool, y0: usize, y1: usize, ow: usize, col: &mut [f32]) {
-        let pixels = (y1 - y0) * ow;
-        let (k, s) = (self.k, self.stride);
+    /// A 1x1 convolution of token-major features `[n, C_in]` (read transposed, no copy)
+    /// to planes `[C_out, n]`.
+    pub fn forward_tokens(&self, tokens: &[f32], n: usize) -> Vec<f32> {
+        assert_eq!(self.k, 1, "token projection is a 1x1 convolution");
+        let mut out = vec![0.0; self.cout * n];
+        self.weight.band_gemm(
+            n,
+            self.bias.as_deref(),
+            &mut out,
+            false,
+            |c0, cols, packed| {
+                pack_b(
+                    MatRef::transposed(&tokens[c0 * self.cin..], self.cin),
+                    self.cin,
+                    cols,
+                    packed,
+                )
+            },
+        );
+        out
+    }
+
+    /// The im2col columns `c0..c0 + cols` (output pixels in row-major order) in the packed
+    /// GEMM layout: row `(c, i, j)` of panel `q / NR` at lane `q % NR`; zero outside `x`.
+    fn im2col_packed(
+        &self,
+        x: &Planes,
+        relu: bool,
+        ow: usize,
+        c0: usize,
+        cols: usize,
+        packed: &mut [f32],
+    ) {
+        let kk = self.cin * self.k * self.k;
+        // Runs of pixels within one output row and one panel: contiguous in the packed
+        // layout and (for stride 1) in the source row.
+        let mut runs = Vec::with_capacity(cols / ow + cols / NR + 2);
+        let mut q = 0;
+        while q < cols {
+            let (y, xo) = ((c0 + q) / ow, (c0 + q) % ow);
+            let len = (ow - xo).min(NR - q % NR).min(cols - q);
+            runs.push((q, y, xo, len));
+            q += len;
+        }
+        let (s, pad) = (self.stride as isize, self.pad as isize);
         for c in 0..self.cin {
             let src = &x.data[c * x.h * x.w..(c + 1) * x.h * x.w];
-            for i in 0..k {
-                for j in 0..k {
-                    let row = &mut col[((c * k + i) * k + j) * pixels..][..pixels];
-                    for (y, dst) in (y0..y1).zip(row.chunks_exact_mut(ow)) {
-                        let iy = (y * s + i) as isize - self.pad as isize;
+            for i in 0..self.k {
+                for j in 0..self.k {
+                    let p = (c * self.k + i) * self.k + j;
+                    for &(q, y, xo, len) in &runs {
+                        let at = ((q / NR) * kk + p) * NR + q % NR;
+                        let dst = &mut packed[at..at + len];
+                        let iy = y as isize * s + i as isize - pad;
                         if iy < 0 || iy >= x.h as isize {
                             dst.fill(0.0);
                             continue;
                         }
                         let line = &src[iy as usize * x.w..][..x.w];
-                        for (xo, d) in dst.iter_mut().enumerate() {
-                            let ix = (xo * s + j) as isize - self.pad as isize;
-                            let v = if ix >= 0 && (ix as usize) < x.w {
+                        let x0 = xo as isize * s + j as isize - pad;
+                        for (t, d) in dst.iter_mut().enumerate() {
+                            let ix = x0 + t as isize * s;
+                            let v = if ix >= 0 && ix < x.w as isize {
                                 line[ix as usize]
                             } else {
                                 0.0
@@ -143,21 +225,19 @@ impl Conv2d {
     }
 }
 
-/// ConvTranspose2d with kernel = stride = `k`, no padding. `weight_t` is the checkpoint's
-/// `[C_in, C_out, k, k]` transposed to `[C_out k k, C_in]` at load.
+/// ConvTranspose2d with kernel = stride = `k`, no padding, as a 1x1 GEMM to the `C_out k k`
+/// taps of every input pixel, then a scatter that adds the bias.
 pub(crate) struct ConvTranspose {
-    pub weight_t: Vec<f32>,
-    pub bias: Vec<f32>,
-    pub cin: usize,
-    pub cout: usize,
-    pub k: usize,
+    taps: Conv2d,
+    bias: Vec<f32>,
+    k: usize,
 }
 
 impl ConvTranspose {
     /// Builds from the checkpoint layout `[C_in, C_out, k, k]`.
     pub fn from_checkpoint(weight: &[f32], bias: Vec<f32>, cin: usize, k: usize) -> Self {
-        let cout = bias.len();
-        let m = cout * k * k;
+        let m = bias.len() * k * k;
+        // Taps-major `[C_out k k, C_in]` is the transpose of the checkpoint's `[C_in, C_out k k]`.
         let mut weight_t = vec![0.0; m * cin];
         for c in 0..cin {
             for r in 0..m {
@@ -165,40 +245,25 @@ impl ConvTranspose {
             }
         }
         ConvTranspose {
-            weight_t,
+            taps: Conv2d::new(&weight_t, None, cin, m, 1, 1, 0),
             bias,
-            cin,
-            cout,
             k,
         }
     }
 
     /// `out[o, k y + i, k x + j] = b[o] + sum_c W[c, o, i, j] x[c, y, x]`.
     pub fn forward(&self, x: &Planes) -> Planes {
-        assert_eq!(x.c, self.cin, "transposed conv input channels");
         let k = self.k;
+        let taps = self.taps.forward(x, false);
         let hw = x.h * x.w;
-        let m = self.cout * k * k;
-        let mut taps = vec![0.0; m * hw];
-        matmul(
-            m,
-            hw,
-            self.cin,
-            MatRef::rows(&self.weight_t, self.cin),
-            MatRef::rows(&x.data, hw),
-            &mut taps,
-            hw,
-            false,
-            true,
-        );
         let (oh, ow) = (x.h * k, x.w * k);
-        let mut out = vec![0.0; self.cout * oh * ow];
+        let mut out = vec![0.0; self.bias.len() * oh * ow];
         out.par_chunks_mut(oh * ow)
             .enumerate()
             .for_each(|(o, plane)| {
                 for i in 0..k {
                     for j in 0..k {
-                        let tap = &taps[((o * k + i) * k + j) * hw..][..hw];
+                        let tap = &taps.data[((o * k + i) * k + j) * hw..][..hw];
                         for y in 0..x.h {
                             let dst = &mut plane[(k * y + i) * ow..][..ow];
                             for (xx, &v) in tap[y * x.w..(y + 1) * x.w].iter().enumerate() {
@@ -208,26 +273,33 @@ impl ConvTranspose {
                     }
                 }
             });
-        Planes::new(self.cout, oh, ow, out)
+        Planes::new(self.bias.len(), oh, ow, out)
     }
 }
 
-/// The patch embedding: conv `P x P` stride `P` with bias, weight `[D, C_in P P]`.
+/// The patch embedding: conv `P x P` stride `P` with bias, as a linear layer on patches.
 pub(crate) struct PatchEmbed {
-    pub weight: Vec<f32>,
-    pub bias: Vec<f32>,
+    linear: Linear,
     pub cin: usize,
     pub patch: usize,
 }
 
 impl PatchEmbed {
+    /// From the checkpoint weight `[D, C_in, P, P]`.
+    pub fn new(weight: &[f32], bias: Vec<f32>, cin: usize, patch: usize) -> Self {
+        PatchEmbed {
+            linear: Linear::new(weight, bias),
+            cin,
+            patch,
+        }
+    }
+
     /// Token rows `[H_p W_p, D]` of the image `x` (`[C_in, h, w]`, multiples of P) written
     /// into `out` (row-major, row length D).
     pub fn forward(&self, x: &[f32], h: usize, w: usize, out: &mut [f32]) {
         let p = self.patch;
         let (hp, wp) = (h / p, w / p);
         let kk = self.cin * p * p;
-        let d = self.bias.len();
         let mut patches = vec![0.0; hp * wp * kk];
         patches.par_chunks_mut(kk).enumerate().for_each(|(n, row)| {
             let (r, cc) = (n / wp, n % wp);
@@ -238,20 +310,7 @@ impl PatchEmbed {
                 }
             }
         });
-        for row in out.chunks_exact_mut(d) {
-            row.copy_from_slice(&self.bias);
-        }
-        matmul(
-            hp * wp,
-            d,
-            kk,
-            MatRef::rows(&patches, kk),
-            MatRef::transposed(&self.weight, kk),
-            out,
-            d,
-            true,
-            true,
-        );
+        self.linear.forward(&patches, out, Epilogue::Store);
     }
 }
 
@@ -260,37 +319,54 @@ mod tests {
     use super::*;
     use crate::ops::testutil::{assert_close, random};
 
-    /// Direct evaluation of spec 5's Conv2d formula in f64.
-    fn naive_conv(conv: &Conv2d, x: &Planes, relu: bool) -> Vec<f32> {
-        let (oh, ow) = conv.out_size(x.h, x.w);
-        let k = conv.k;
-        let mut out = vec![0.0; conv.cout * oh * ow];
-        for o in 0..conv.cout {
-            for y in 0..oh {
-                for xx in 0..ow {
-                    let mut s = conv.bias.as_ref().map_or(0.0, |b| b[o] as f64);
-                    for c in 0..conv.cin {
-                        for i in 0..k {
-                            for j in 0..k {
-                                let iy = (conv.stride * y + i) as isize - conv.pad as isize;
-                                let ix = (conv.stride * xx + j) as isize - conv.pad as isize;
-                                if iy < 0 || ix < 0 || iy >= x.h as isize || ix >= x.w as isize {
-                                    continue;
+    /// A convolution's parameters in the checkpoint layout, evaluated term by term.
+    struct Naive {
+        weight: Vec<f32>,
+        bias: Option<Vec<f32>>,
+        cin: usize,
+        cout: usize,
+        k: usize,
+        stride: usize,
+        pad: usize,
+    }
+
+    impl Naive {
+        /// Spec 5's Conv2d formula in f64.
+        fn conv(&self, x: &Planes, relu: bool) -> Vec<f32> {
+            let k = self.k;
+            let (oh, ow) = (
+                (x.h + 2 * self.pad - k) / self.stride + 1,
+                (x.w + 2 * self.pad - k) / self.stride + 1,
+            );
+            let mut out = vec![0.0; self.cout * oh * ow];
+            for o in 0..self.cout {
+                for y in 0..oh {
+                    for xx in 0..ow {
+                        let mut s = self.bias.as_ref().map_or(0.0, |b| b[o] as f64);
+                        for c in 0..self.cin {
+                            for i in 0..k {
+                                for j in 0..k {
+                                    let iy = (self.stride * y + i) as isize - self.pad as isize;
+                                    let ix = (self.stride * xx + j) as isize - self.pad as isize;
+                                    if iy < 0 || ix < 0 || iy >= x.h as isize || ix >= x.w as isize
+                                    {
+                                        continue;
+                                    }
+                                    let mut v = x.data[(c * x.h + iy as usize) * x.w + ix as usize];
+                                    if relu {
+                                        v = v.max(0.0);
+                                    }
+                                    s += self.weight[((o * self.cin + c) * k + i) * k + j] as f64
+                                        * v as f64;
                                 }
-                                let mut v = x.data[(c * x.h + iy as usize) * x.w + ix as usize];
-                                if relu {
-                                    v = v.max(0.0);
-                                }
-                                s += conv.weight[((o * conv.cin + c) * k + i) * k + j] as f64
-                                    * v as f64;
                             }
                         }
+                        out[(o * oh + y) * ow + xx] = s as f32;
                     }
-                    out[(o * oh + y) * ow + xx] = s as f32;
                 }
             }
+            out
         }
-        out
     }
 
     #[test]
@@ -301,12 +377,16 @@ mod tests {
             (4, 6, 3, 2, 1, 9, 13, true),
             (3, 2, 3, 2, 1, 8, 6, false),
             (5, 3, 1, 1, 0, 5, 9, true),
-            (2, 4, 3, 1, 1, 70, 41, false), // several bands
+            (2, 7, 3, 1, 1, 70, 41, false), // several bands, partial panels
+            (3, 13, 1, 1, 0, 33, 37, true), // 1x1 over several bands
         ];
         for (n, &(cin, cout, k, stride, pad, h, w, bias)) in cases.iter().enumerate() {
-            let conv = Conv2d {
-                weight: random(cout * cin * k * k, 20 + n as u64),
-                bias: bias.then(|| random(cout, 40 + n as u64)),
+            let weight = random(cout * cin * k * k, 20 + n as u64);
+            let bias = bias.then(|| random(cout, 40 + n as u64));
+            let conv = Conv2d::new(&weight, bias.clone(), cin, cout, k, stride, pad);
+            let spec = Naive {
+                weight,
+                bias,
                 cin,
                 cout,
                 k,
@@ -319,45 +399,32 @@ mod tests {
                 assert_eq!((got.h, got.w), conv.out_size(h, w));
                 assert_close(
                     &got.data,
-                    &naive_conv(&conv, &x, relu),
+                    &spec.conv(&x, relu),
                     1e-5,
                     &format!("conv case {n} relu {relu}"),
                 );
             }
             // accumulate adds the convolution onto existing values
-            let mut acc = vec![1.5; got_len(&conv, h, w)];
+            let expected: Vec<f32> = spec.conv(&x, false).iter().map(|v| v + 1.5).collect();
+            let mut acc = vec![1.5; expected.len()];
             conv.forward_into(&x, false, &mut acc, true);
-            let expected: Vec<f32> = naive_conv(&conv, &x, false)
-                .iter()
-                .map(|v| v + 1.5)
-                .collect();
             assert_close(&acc, &expected, 1e-5, "conv accumulate");
         }
     }
 
-    fn got_len(conv: &Conv2d, h: usize, w: usize) -> usize {
-        let (oh, ow) = conv.out_size(h, w);
-        conv.cout * oh * ow
-    }
-
     #[test]
     fn conv2d_stride2_output_size_rounds_up() {
-        let conv = Conv2d {
-            weight: vec![0.0; 9],
-            bias: None,
-            cin: 1,
-            cout: 1,
-            k: 3,
-            stride: 2,
-            pad: 1,
-        };
+        let conv = Conv2d::new(&[0.0; 9], None, 1, 1, 3, 2, 1);
         assert_eq!(conv.out_size(37, 49), (19, 25));
         assert_eq!(conv.out_size(5, 7), (3, 4));
     }
 
     #[test]
     fn conv_transpose_matches_naive() {
-        for (n, &(cin, cout, k, h, w)) in [(3, 5, 4, 3, 5), (4, 2, 2, 5, 7)].iter().enumerate() {
+        for (n, &(cin, cout, k, h, w)) in [(3, 5, 4, 3, 5), (4, 2, 2, 5, 7), (2, 3, 4, 9, 31)]
+            .iter()
+            .enumerate()
+        {
             let weight = random(cin * cout * k * k, 80 + n as u64);
             let bias = random(cout, 90 + n as u64);
             let x = Planes::new(cin, h, w, random(cin * h * w, 100 + n as u64));
@@ -390,15 +457,10 @@ mod tests {
         let weight = random(d * cin * p * p, 110);
         let bias = random(d, 111);
         let x = random(cin * h * w, 112);
-        let pe = PatchEmbed {
-            weight: weight.clone(),
-            bias: bias.clone(),
-            cin,
-            patch: p,
-        };
+        let pe = PatchEmbed::new(&weight, bias.clone(), cin, p);
         let mut tokens = vec![0.0; (h / p) * (w / p) * d];
         pe.forward(&x, h, w, &mut tokens);
-        let conv = Conv2d {
+        let spec = Naive {
             weight,
             bias: Some(bias),
             cin,
@@ -407,7 +469,7 @@ mod tests {
             stride: p,
             pad: 0,
         };
-        let planes = naive_conv(&conv, &Planes::new(cin, h, w, x), false);
+        let planes = spec.conv(&Planes::new(cin, h, w, x), false);
         let n_p = (h / p) * (w / p);
         let expected: Vec<f32> = (0..n_p * d)
             .map(|i| planes[(i % d) * n_p + i / d])

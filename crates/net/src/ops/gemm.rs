@@ -1,8 +1,25 @@
-//! Matrix multiplication through the `gemm` crate, with strided operands.
+//! f32 GEMM on packed operands with an AVX-512 6x64 micro-kernel (runtime-detected, with a
+//! portable fallback). Weights are packed once at load; activations are packed per call
+//! into thread-local scratch.
+//!
+//! Layouts: `A` (`m x k`) packed in panels of [`MR`] rows, `a[(panel k + p) MR + r]`;
+//! `B` (`k x n`) packed in panels of [`NR`] columns, `b[(panel k + p) NR + c]`; both zero
+//! padded to whole panels. `C` is row-major with any row stride.
+
+/// Rows of a micro-tile (A panel height).
+pub(crate) const MR: usize = 6;
+/// Columns of a micro-tile (B panel width, four AVX-512 vectors).
+pub(crate) const NR: usize = 64;
+/// Depth of one pass over a tile: a `KC x NR` B panel (32 KB) stays in L1 while the A
+/// panels of a row block stream past it.
+const KC: usize = 128;
+/// A panels per row block: the block's `KC x 96` slice of A (48 KB) stays in L2 while
+/// every B panel passes over it.
+const MC_PANELS: usize = 16;
 
 /// A read-only strided matrix view: element `(r, c)` is `data[r * rs + c * cs]`.
 #[derive(Clone, Copy)]
-pub(crate) struct MatRef<'a> {
+pub struct MatRef<'a> {
     pub data: &'a [f32],
     pub rs: usize,
     pub cs: usize,
@@ -30,89 +47,274 @@ impl<'a> MatRef<'a> {
     fn fits(&self, rows: usize, cols: usize) -> bool {
         rows == 0 || cols == 0 || (rows - 1) * self.rs + (cols - 1) * self.cs < self.data.len()
     }
+
+    fn at(&self, r: usize, c: usize) -> f32 {
+        self.data[r * self.rs + c * self.cs]
+    }
 }
 
-/// `c[m x n] = a[m x k] * b[k x n]` (or `+=` when `accumulate`), `c` row-major with row
-/// stride `c_rs`. Multithreaded in the current rayon pool when `parallel` and the pool has
-/// more than one thread.
+/// Length of a packed `A` of `m x k`.
+pub fn packed_a_len(m: usize, k: usize) -> usize {
+    m.div_ceil(MR) * MR * k
+}
+
+/// Length of a packed `B` of `k x n`.
+pub fn packed_b_len(k: usize, n: usize) -> usize {
+    n.div_ceil(NR) * NR * k
+}
+
+/// Packs rows `0..m`, columns `0..k` of `a` into MR-row panels.
+pub fn pack_a(a: MatRef, m: usize, k: usize, out: &mut [f32]) {
+    assert!(
+        a.fits(m, k) && out.len() >= packed_a_len(m, k),
+        "pack_a sizes"
+    );
+    if m == 0 || k == 0 {
+        return;
+    }
+    for (panel, dst) in out
+        .chunks_exact_mut(MR * k)
+        .take(m.div_ceil(MR))
+        .enumerate()
+    {
+        let r0 = panel * MR;
+        let rows = MR.min(m - r0);
+        if a.cs == 1 {
+            // Row-major source: each row is a contiguous run, written with stride MR.
+            for r in 0..MR {
+                if r < rows {
+                    let src = &a.data[(r0 + r) * a.rs..][..k];
+                    dst.iter_mut()
+                        .skip(r)
+                        .step_by(MR)
+                        .zip(src)
+                        .for_each(|(d, &v)| *d = v);
+                } else {
+                    dst.iter_mut().skip(r).step_by(MR).for_each(|d| *d = 0.0);
+                }
+            }
+        } else {
+            for (p, step) in dst.chunks_exact_mut(MR).enumerate() {
+                for (r, v) in step.iter_mut().enumerate() {
+                    *v = if r < rows { a.at(r0 + r, p) } else { 0.0 };
+                }
+            }
+        }
+    }
+}
+
+/// Packs rows `0..k`, columns `0..n` of `b` into NR-column panels.
+pub fn pack_b(b: MatRef, k: usize, n: usize, out: &mut [f32]) {
+    assert!(
+        b.fits(k, n) && out.len() >= packed_b_len(k, n),
+        "pack_b sizes"
+    );
+    if n == 0 || k == 0 {
+        return;
+    }
+    for (panel, dst) in out
+        .chunks_exact_mut(NR * k)
+        .take(n.div_ceil(NR))
+        .enumerate()
+    {
+        let c0 = panel * NR;
+        let cols = NR.min(n - c0);
+        if b.cs == 1 {
+            // Row-major source: a contiguous copy per row of the panel.
+            for (p, step) in dst.chunks_exact_mut(NR).enumerate() {
+                step[..cols].copy_from_slice(&b.data[p * b.rs + c0..][..cols]);
+                step[cols..].fill(0.0);
+            }
+        } else {
+            // Column-major-like source: each column is read contiguously when rs = 1.
+            for c in 0..NR {
+                if c < cols {
+                    let col = c0 + c;
+                    dst.iter_mut()
+                        .skip(c)
+                        .step_by(NR)
+                        .enumerate()
+                        .for_each(|(p, d)| *d = b.at(p, col));
+                } else {
+                    dst.iter_mut().skip(c).step_by(NR).for_each(|d| *d = 0.0);
+                }
+            }
+        }
+    }
+}
+
+/// `C[m x n] = A B` (or `+=` when `accumulate`) from packed operands, on this thread.
 #[allow(clippy::too_many_arguments)]
-pub(crate) fn matmul(
+pub fn gemm_packed(
     m: usize,
     n: usize,
     k: usize,
-    a: MatRef<'_>,
-    b: MatRef<'_>,
+    a: &[f32],
+    b: &[f32],
     c: &mut [f32],
-    c_rs: usize,
+    ldc: usize,
     accumulate: bool,
-    parallel: bool,
 ) {
     assert!(
-        m == 0 || n == 0 || (m - 1) * c_rs + n <= c.len(),
-        "matmul output too small"
+        m == 0 || n == 0 || (m - 1) * ldc + n <= c.len(),
+        "gemm output too small"
     );
-    // SAFETY: the asserts above keep every index the kernel touches inside the slices;
-    // `c` is borrowed mutably and cannot alias `a` or `b`.
-    unsafe { matmul_raw(m, n, k, a, b, c.as_mut_ptr(), c_rs, accumulate, parallel) }
+    // SAFETY: the output extent is checked above; operand extents inside.
+    unsafe { gemm_packed_raw(m, n, k, a, b, c.as_mut_ptr(), ldc, accumulate) }
 }
 
-/// [`matmul`] writing through a raw pointer, for callers that fill disjoint column ranges
-/// of one output from several threads.
+/// [`gemm_packed`] writing through a raw pointer, for callers that fill disjoint parts of
+/// one output from several threads.
 ///
 /// # Safety
-/// `a` and `b` must cover `m x k` and `k x n` (checked); every `c + i * c_rs + j` with
-/// `i < m`, `j < n` must be valid for writes (and reads when `accumulate`) and not be
-/// accessed by anyone else during the call.
+/// Every `c + i * ldc + j` with `i < m`, `j < n` must be valid for reads and writes and not
+/// be accessed by anyone else during the call.
 #[allow(clippy::too_many_arguments)]
-pub(crate) unsafe fn matmul_raw(
+pub(crate) unsafe fn gemm_packed_raw(
     m: usize,
     n: usize,
     k: usize,
-    a: MatRef<'_>,
-    b: MatRef<'_>,
+    a: &[f32],
+    b: &[f32],
     c: *mut f32,
-    c_rs: usize,
+    ldc: usize,
     accumulate: bool,
-    parallel: bool,
 ) {
-    assert!(a.fits(m, k) && b.fits(k, n), "matmul operand too small");
+    assert!(
+        a.len() >= packed_a_len(m, k) && b.len() >= packed_b_len(k, n),
+        "gemm operands too small"
+    );
     if m == 0 || n == 0 {
         return;
     }
     if k == 0 {
         if !accumulate {
             for i in 0..m {
-                std::ptr::write_bytes(c.add(i * c_rs), 0, n);
+                std::ptr::write_bytes(c.add(i * ldc), 0, n);
             }
         }
         return;
     }
-    let parallelism = if parallel && rayon::current_num_threads() > 1 {
-        gemm::Parallelism::Rayon(0)
-    } else {
-        gemm::Parallelism::None
-    };
-    gemm::gemm(
-        m,
-        n,
-        k,
-        c,
-        1,
-        c_rs as isize,
-        accumulate,
-        a.data.as_ptr(),
-        a.cs as isize,
-        a.rs as isize,
-        b.data.as_ptr(),
-        b.cs as isize,
-        b.rs as isize,
-        1.0,
-        1.0,
-        false,
-        false,
-        false,
-        parallelism,
-    );
+    let kernel = select_kernel();
+    let panels = m.div_ceil(MR);
+    for p0 in (0..k).step_by(KC) {
+        let kc = KC.min(k - p0);
+        let add = accumulate || p0 > 0;
+        for i0 in (0..panels).step_by(MC_PANELS) {
+            for j in 0..n.div_ceil(NR) {
+                let nr = NR.min(n - j * NR);
+                let bp = &b[(j * k + p0) * NR..][..kc * NR];
+                for i in i0..panels.min(i0 + MC_PANELS) {
+                    let mr = MR.min(m - i * MR);
+                    let ap = &a[(i * k + p0) * MR..][..kc * MR];
+                    kernel(kc, ap, bp, c.add(i * MR * ldc + j * NR), ldc, mr, nr, add);
+                }
+            }
+        }
+    }
+}
+
+/// A micro-kernel: `C[mr x nr] (+)= A_panel B_panel` over `kc` steps.
+type Kernel = unsafe fn(usize, &[f32], &[f32], *mut f32, usize, usize, usize, bool);
+
+fn select_kernel() -> Kernel {
+    #[cfg(target_arch = "x86_64")]
+    {
+        if std::arch::is_x86_feature_detected!("avx512f") {
+            return kernel_avx512;
+        }
+    }
+    kernel_portable
+}
+
+/// Plain-Rust micro-kernel, same contract as the AVX-512 one.
+///
+/// # Safety
+/// `c + r * ldc + q` must be valid for `r < mr`, `q < nr`.
+#[allow(clippy::too_many_arguments)]
+unsafe fn kernel_portable(
+    kc: usize,
+    a: &[f32],
+    b: &[f32],
+    c: *mut f32,
+    ldc: usize,
+    mr: usize,
+    nr: usize,
+    add: bool,
+) {
+    let mut acc = [[0.0f32; NR]; MR];
+    for (av, bv) in a.chunks_exact(MR).zip(b.chunks_exact(NR)).take(kc) {
+        for (row, &x) in acc.iter_mut().zip(av) {
+            for (s, &y) in row.iter_mut().zip(bv) {
+                *s += x * y;
+            }
+        }
+    }
+    for (r, row) in acc.iter().enumerate().take(mr) {
+        for (q, &v) in row.iter().enumerate().take(nr) {
+            let dst = c.add(r * ldc + q);
+            *dst = if add { *dst + v } else { v };
+        }
+    }
+}
+
+/// AVX-512 micro-kernel: 6 x 64 accumulators in 24 registers, B rows loaded, A broadcast.
+///
+/// # Safety
+/// The CPU must support AVX-512F; `c + r * ldc + q` must be valid for `r < mr`, `q < nr`.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+#[allow(clippy::too_many_arguments)]
+unsafe fn kernel_avx512(
+    kc: usize,
+    a: &[f32],
+    b: &[f32],
+    c: *mut f32,
+    ldc: usize,
+    mr: usize,
+    nr: usize,
+    add: bool,
+) {
+    use std::arch::x86_64::*;
+    debug_assert!(a.len() >= kc * MR && b.len() >= kc * NR);
+    let (a, b) = (a.as_ptr(), b.as_ptr());
+    let mut acc = [[_mm512_setzero_ps(); 4]; MR];
+    for p in 0..kc {
+        let bp = b.add(p * NR);
+        let bv = [
+            _mm512_loadu_ps(bp),
+            _mm512_loadu_ps(bp.add(16)),
+            _mm512_loadu_ps(bp.add(32)),
+            _mm512_loadu_ps(bp.add(48)),
+        ];
+        let ap = a.add(p * MR);
+        for (r, row) in acc.iter_mut().enumerate() {
+            let x = _mm512_set1_ps(*ap.add(r));
+            for (s, &y) in row.iter_mut().zip(&bv) {
+                *s = _mm512_fmadd_ps(x, y, *s);
+            }
+        }
+    }
+    let masks: [__mmask16; 4] = std::array::from_fn(|q| {
+        let valid = nr.saturating_sub(q * 16).min(16);
+        ((1u32 << valid) - 1) as __mmask16
+    });
+    for (r, row) in acc.iter().enumerate() {
+        if r >= mr {
+            break;
+        }
+        for (q, &v) in row.iter().enumerate() {
+            // Masked-off lanes are neither read nor written, so the address may lie past
+            // the row; wrapping arithmetic keeps forming it well-defined.
+            let dst = c.wrapping_add(r * ldc + q * 16);
+            let v = if add {
+                _mm512_add_ps(v, _mm512_maskz_loadu_ps(masks[q], dst))
+            } else {
+                v
+            };
+            _mm512_mask_storeu_ps(dst, masks[q], v);
+        }
+    }
 }
 
 #[cfg(test)]
@@ -124,63 +326,107 @@ mod tests {
         let mut out = vec![0.0; m * n];
         for i in 0..m {
             for j in 0..n {
-                let mut s = 0.0f64;
-                for p in 0..k {
-                    s += a.data[i * a.rs + p * a.cs] as f64 * b.data[p * b.rs + j * b.cs] as f64;
-                }
+                let s: f64 = (0..k).map(|p| a.at(i, p) as f64 * b.at(p, j) as f64).sum();
                 out[i * n + j] = s as f32;
             }
         }
         out
     }
 
+    #[allow(clippy::too_many_arguments)]
+    fn run(
+        kernel: Option<Kernel>,
+        m: usize,
+        n: usize,
+        k: usize,
+        a: MatRef,
+        b: MatRef,
+        c: &mut [f32],
+        ldc: usize,
+        add: bool,
+    ) {
+        let mut pa = vec![f32::NAN; packed_a_len(m, k)];
+        let mut pb = vec![f32::NAN; packed_b_len(k, n)];
+        pack_a(a, m, k, &mut pa);
+        pack_b(b, k, n, &mut pb);
+        match kernel {
+            None => gemm_packed(m, n, k, &pa, &pb, c, ldc, add),
+            // Drive one kernel directly over a single tile (m <= MR, n <= NR).
+            Some(kern) => unsafe { kern(k, &pa, &pb, c.as_mut_ptr(), ldc, m, n, add) },
+        }
+    }
+
     #[test]
-    fn matches_naive_on_odd_shapes_and_strides() {
-        for &(m, n, k) in &[(1, 1, 1), (7, 13, 5), (37, 3, 129), (65, 67, 33)] {
+    fn packed_gemm_matches_naive_on_odd_shapes() {
+        for &(m, n, k) in &[
+            (1, 1, 1),
+            (7, 13, 5),
+            (13, 70, 300),
+            (37, 129, 3),
+            (6, 64, 128),
+        ] {
             let a = random(m * k, 1);
             let bt = random(n * k, 2);
             let b = MatRef::transposed(&bt, k);
             let expected = naive(m, n, k, MatRef::rows(&a, k), b);
             let mut c = vec![0.0; m * n];
-            matmul(m, n, k, MatRef::rows(&a, k), b, &mut c, n, false, true);
-            assert_close(&c, &expected, 1e-5, "matmul");
-            // accumulate adds onto what is there
+            run(None, m, n, k, MatRef::rows(&a, k), b, &mut c, n, false);
+            assert_close(&c, &expected, 1e-5, &format!("gemm {m}x{n}x{k}"));
             let mut c2 = expected.clone();
-            matmul(m, n, k, MatRef::rows(&a, k), b, &mut c2, n, true, false);
+            run(None, m, n, k, MatRef::rows(&a, k), b, &mut c2, n, true);
             let doubled: Vec<f32> = expected.iter().map(|v| 2.0 * v).collect();
-            assert_close(&c2, &doubled, 1e-5, "matmul accumulate");
+            assert_close(&c2, &doubled, 1e-5, "gemm accumulate");
         }
     }
 
     #[test]
-    fn writes_into_strided_output() {
-        let (m, n, k) = (5, 3, 4);
-        let a = random(m * k, 3);
-        let b = random(k * n, 4);
-        let mut c = vec![7.0; m * 8];
-        matmul(
-            m,
-            n,
-            k,
-            MatRef::rows(&a, k),
-            MatRef::rows(&b, n),
-            &mut c,
-            8,
-            false,
-            false,
-        );
-        let expected = naive(m, n, k, MatRef::rows(&a, k), MatRef::rows(&b, n));
-        for i in 0..m {
-            assert_close(
-                &c[i * 8..i * 8 + n],
-                &expected[i * n..(i + 1) * n],
-                1e-5,
-                "row",
-            );
-            assert!(
-                c[i * 8 + n..i * 8 + 8].iter().all(|&v| v == 7.0),
-                "padding untouched"
-            );
+    fn both_kernels_agree_on_partial_tiles() {
+        let mut kernels: Vec<Kernel> = vec![kernel_portable];
+        #[cfg(target_arch = "x86_64")]
+        if std::arch::is_x86_feature_detected!("avx512f") {
+            kernels.push(kernel_avx512);
         }
+        for kern in kernels {
+            for &(m, n, k) in &[(6, 64, 9), (5, 17, 4), (1, 63, 2), (3, 33, 1)] {
+                let a = random(m * k, 3);
+                let b = random(k * n, 4);
+                let expected = naive(m, n, k, MatRef::rows(&a, k), MatRef::rows(&b, n));
+                // A strided output: the padding around the tile stays untouched.
+                let ldc = n + 5;
+                let mut c = vec![7.0; m * ldc];
+                run(
+                    Some(kern),
+                    m,
+                    n,
+                    k,
+                    MatRef::rows(&a, k),
+                    MatRef::rows(&b, n),
+                    &mut c,
+                    ldc,
+                    false,
+                );
+                for i in 0..m {
+                    assert_close(
+                        &c[i * ldc..i * ldc + n],
+                        &expected[i * n..(i + 1) * n],
+                        1e-5,
+                        "tile row",
+                    );
+                    assert!(
+                        c[i * ldc + n..(i + 1) * ldc].iter().all(|&v| v == 7.0),
+                        "padding untouched"
+                    );
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn k_zero_clears_or_keeps() {
+        let mut c = vec![3.0; 6];
+        gemm_packed(2, 3, 0, &[], &[], &mut c, 3, true);
+        assert_eq!(c, [3.0; 6]);
+        gemm_packed(2, 3, 0, &[], &[], &mut c, 3, false);
+        assert_eq!(c, [0.0; 6]);
     }
 }

@@ -9,7 +9,11 @@ const ROUND_MAGIC: f32 = 12_582_912.0;
 #[inline(always)]
 pub(crate) fn exp(x: f32) -> f32 {
     let x = x.clamp(-87.0, 88.0);
-    let n = (x * std::f32::consts::LOG2_E + ROUND_MAGIC) - ROUND_MAGIC;
+    let shifted = x * std::f32::consts::LOG2_E + ROUND_MAGIC;
+    let n = shifted - ROUND_MAGIC;
+    // The integer n sits in the low mantissa bits of `shifted`; reading it from there
+    // (instead of a saturating float-to-int cast) keeps the function vectorisable.
+    let ni = shifted.to_bits() as i32 - ROUND_MAGIC.to_bits() as i32;
     // ln 2 split in a part exact in f32 and a remainder, so that r is accurate.
     let r = x - n * 0.693_359_4 - n * -2.121_944_4e-4;
     let mut p = 1.987_569_1e-4;
@@ -19,7 +23,7 @@ pub(crate) fn exp(x: f32) -> f32 {
     p = p * r + 1.666_666_5e-1;
     p = p * r + 0.5;
     let y = p * r * r + r + 1.0;
-    y * f32::from_bits(((n as i32 + 127) << 23) as u32)
+    y * f32::from_bits(((ni + 127) << 23) as u32)
 }
 
 /// Below this |a|, erf is an odd polynomial; above, `1 - exp(q(|a|))`.
@@ -96,19 +100,50 @@ pub(crate) fn sigmoid(v: f32) -> f32 {
     }
 }
 
-/// Applies GELU in place.
-pub(crate) fn gelu_inplace(x: &mut [f32]) {
-    x.iter_mut().for_each(|v| *v = gelu(*v));
+/// Defines a slice function whose body is compiled twice, generically and with AVX-512
+/// enabled, picking the AVX-512 build at run time when the CPU has it. The body (and the
+/// `#[inline(always)]` scalar functions it calls) then vectorises 16 lanes wide.
+macro_rules! multiversion {
+    ($(#[$meta:meta])* fn $name:ident($($arg:ident: $ty:ty),*) $(-> $ret:ty)? $body:block) => {
+        $(#[$meta])*
+        pub(crate) fn $name($($arg: $ty),*) $(-> $ret)? {
+            #[inline(always)]
+            fn generic($($arg: $ty),*) $(-> $ret)? $body
+            #[cfg(target_arch = "x86_64")]
+            #[target_feature(enable = "avx512f")]
+            unsafe fn avx512($($arg: $ty),*) $(-> $ret)? {
+                generic($($arg),*)
+            }
+            #[cfg(target_arch = "x86_64")]
+            if std::arch::is_x86_feature_detected!("avx512f") {
+                // SAFETY: the CPU supports AVX-512F.
+                return unsafe { avx512($($arg),*) };
+            }
+            generic($($arg),*)
+        }
+    };
+}
+pub(crate) use multiversion;
+
+multiversion! {
+    /// Applies GELU in place.
+    fn gelu_inplace(x: &mut [f32]) {
+        x.iter_mut().for_each(|v| *v = gelu(*v));
+    }
 }
 
-/// Applies ReLU in place.
-pub(crate) fn relu_inplace(x: &mut [f32]) {
-    x.iter_mut().for_each(|v| *v = v.max(0.0));
+multiversion! {
+    /// Applies ReLU in place.
+    fn relu_inplace(x: &mut [f32]) {
+        x.iter_mut().for_each(|v| *v = v.max(0.0));
+    }
 }
 
-/// Applies the sigmoid in place.
-pub(crate) fn sigmoid_inplace(x: &mut [f32]) {
-    x.iter_mut().for_each(|v| *v = sigmoid(*v));
+multiversion! {
+    /// Applies the sigmoid in place.
+    fn sigmoid_inplace(x: &mut [f32]) {
+        x.iter_mut().for_each(|v| *v = sigmoid(*v));
+    }
 }
 
 #[cfg(test)]

@@ -6,13 +6,15 @@ pub(crate) mod gemm;
 pub(crate) mod math;
 pub(crate) mod norm;
 mod resize;
+mod scratch;
 #[cfg(test)]
 pub(crate) mod testutil;
 
 pub use resize::upsample_bilinear_align_corners;
 pub(crate) use resize::{bicubic_pos_embed, upsample_planes};
 
-use gemm::{matmul, MatRef};
+use gemm::MatRef;
+use rayon::prelude::*;
 
 /// A channel-first feature map `[c, h, w]`, row-major.
 #[derive(Clone, Debug, PartialEq)]
@@ -36,39 +38,88 @@ impl Planes {
     }
 }
 
-/// A linear layer `y = x W^T + b`, `W` stored `[out, in]` as in the checkpoint.
+/// What a [`Linear`] does with `x W^T + b`.
+#[derive(Clone, Copy)]
+pub(crate) enum Epilogue<'a> {
+    /// Store it.
+    Store,
+    /// Store GELU of it.
+    Gelu,
+    /// Add `gamma (.) it` to the output (LayerScale residual).
+    AddScaled(&'a [f32]),
+}
+
+/// Rows per parallel task of a [`Linear`] (a multiple of the micro-tile height).
+const ROW_BLOCK: usize = 16 * gemm::MR;
+
+/// A linear layer `y = x W^T + b`; `W` (`[out, in]` in the checkpoint) is packed at load.
 pub(crate) struct Linear {
-    pub weight: Vec<f32>,
-    pub bias: Vec<f32>,
+    weight: Vec<f32>,
+    bias: Vec<f32>,
+    k: usize,
 }
 
 impl Linear {
+    /// Packs the checkpoint weight `[out, in]` (`out = bias.len()`).
+    pub fn new(weight: &[f32], bias: Vec<f32>) -> Linear {
+        let n = bias.len();
+        let k = weight.len() / n;
+        let mut packed = vec![0.0; gemm::packed_b_len(k, n)];
+        gemm::pack_b(MatRef::transposed(weight, k), k, n, &mut packed);
+        Linear {
+            weight: packed,
+            bias,
+            k,
+        }
+    }
+
     /// Output width.
     pub fn out_dim(&self) -> usize {
         self.bias.len()
     }
 
-    /// `out[rows, out] = x[rows, in] W^T + b` (the bias is written first, the product
-    /// accumulated onto it).
-    pub fn forward(&self, x: &[f32], out: &mut [f32]) {
-        let n = self.out_dim();
-        let k = self.weight.len() / n;
+    /// `x[rows, in] W^T + b`, handled per `epilogue`, into `out[rows, out]`; parallel over
+    /// row blocks, each finished (bias, product, epilogue) while in cache.
+    pub fn forward(&self, x: &[f32], out: &mut [f32], epilogue: Epilogue) {
+        let (n, k) = (self.out_dim(), self.k);
         let rows = x.len() / k;
         assert_eq!(out.len(), rows * n, "linear output size");
-        for row in out.chunks_exact_mut(n) {
-            row.copy_from_slice(&self.bias);
-        }
-        matmul(
-            rows,
-            n,
-            k,
-            MatRef::rows(x, k),
-            MatRef::transposed(&self.weight, k),
-            out,
-            n,
-            true,
-            true,
-        );
+        out.par_chunks_mut(ROW_BLOCK * n)
+            .enumerate()
+            .for_each(|(block, out)| {
+                let r0 = block * ROW_BLOCK;
+                let m = out.len() / n;
+                let tmp_len = if matches!(epilogue, Epilogue::AddScaled(_)) {
+                    m * n
+                } else {
+                    0
+                };
+                scratch::with_scratch(gemm::packed_a_len(m, k), tmp_len, |packed, tmp| {
+                    gemm::pack_a(MatRef::rows(&x[r0 * k..], k), m, k, packed);
+                    let product = |target: &mut [f32]| {
+                        for row in target.chunks_exact_mut(n) {
+                            row.copy_from_slice(&self.bias);
+                        }
+                        gemm::gemm_packed(m, n, k, packed, &self.weight, target, n, true);
+                    };
+                    match epilogue {
+                        Epilogue::Store => product(out),
+                        Epilogue::Gelu => {
+                            product(out);
+                            math::gelu_inplace(out);
+                        }
+                        Epilogue::AddScaled(gamma) => {
+                            product(tmp);
+                            for (o, t) in out.chunks_exact_mut(n).zip(tmp.chunks_exact(n)) {
+                                o.iter_mut()
+                                    .zip(t)
+                                    .zip(gamma)
+                                    .for_each(|((o, &t), &g)| *o += g * t);
+                            }
+                        }
+                    }
+                });
+            });
     }
 }
 
@@ -78,24 +129,34 @@ mod tests {
     use super::*;
 
     #[test]
-    fn linear_matches_naive() {
-        let (rows, k, n) = (9, 7, 5);
+    fn linear_matches_naive_with_every_epilogue() {
+        let (rows, k, n) = (200, 7, 69);
         let x = random(rows * k, 11);
-        let lin = Linear {
-            weight: random(n * k, 12),
-            bias: random(n, 13),
-        };
-        let mut out = vec![0.0; rows * n];
-        lin.forward(&x, &mut out);
+        let (weight, bias) = (random(n * k, 12), random(n, 13));
+        let lin = Linear::new(&weight, bias.clone());
         let mut expected = vec![0.0; rows * n];
         for r in 0..rows {
             for o in 0..n {
                 let dot: f64 = (0..k)
-                    .map(|i| x[r * k + i] as f64 * lin.weight[o * k + i] as f64)
+                    .map(|i| x[r * k + i] as f64 * weight[o * k + i] as f64)
                     .sum();
-                expected[r * n + o] = (dot + lin.bias[o] as f64) as f32;
+                expected[r * n + o] = (dot + bias[o] as f64) as f32;
             }
         }
+        let mut out = vec![0.0; rows * n];
+        lin.forward(&x, &mut out, Epilogue::Store);
         assert_close(&out, &expected, 1e-6, "linear");
+        lin.forward(&x, &mut out, Epilogue::Gelu);
+        let gelu: Vec<f32> = expected.iter().map(|&v| math::gelu(v)).collect();
+        assert_close(&out, &gelu, 1e-6, "linear + gelu");
+        let gamma = random(n, 14);
+        let mut acc = vec![0.5; rows * n];
+        lin.forward(&x, &mut acc, Epilogue::AddScaled(&gamma));
+        let scaled: Vec<f32> = expected
+            .iter()
+            .enumerate()
+            .map(|(i, &v)| 0.5 + gamma[i % n] * v)
+            .collect();
+        assert_close(&acc, &scaled, 1e-6, "linear + layerscale residual");
     }
 }
