@@ -23,7 +23,8 @@ pub enum Error {
         /// What is wrong with it.
         reason: String,
     },
-    /// Inconsistent options (e.g. `--n-min` above `--n-max`).
+    /// Inconsistent options or outputs that must not be replaced (e.g. `--n-min` above
+    /// `--n-max`, an existing points file without `--force`).
     #[error("{0}")]
     Options(String),
     /// A PNG plot that could not be encoded.
@@ -34,9 +35,10 @@ pub enum Error {
         /// The encoder's message.
         reason: String,
     },
-    /// A report file that could not be written.
+    /// A file of dcomplete-io's formats that could not be read or written (a GT depth
+    /// file, a report, a points CSV).
     #[error(transparent)]
-    Write(#[from] dcomplete_io::Error),
+    Io(#[from] dcomplete_io::Error),
 }
 
 /// Checks that `data` holds `width * height` values.

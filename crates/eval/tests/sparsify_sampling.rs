@@ -226,3 +226,51 @@ fn tiny_images_have_no_corners() {
         "length mismatch"
     );
 }
+
+#[test]
+fn dataset_run_writes_csvs_and_json_and_refuses_to_overwrite() {
+    use dcomplete_eval::sparsify::{points_path, sparsify_dataset, SparsifyFrame};
+    let dir = tempfile::tempdir().expect("tempdir");
+    let grey = squares();
+    let img = image::GrayImage::from_raw(96, 64, grey.data.clone()).expect("image");
+    img.save(dir.path().join("a.png")).expect("png");
+    let depth = gt(96, 64, 1.0, 1.0);
+    std::fs::write(
+        dir.path().join("a.npy"),
+        dcomplete_io::depth::encode_npy(96, 64, &depth),
+    )
+    .expect("npy");
+    let frames = vec![
+        SparsifyFrame {
+            stem: "a".into(),
+            image: dir.path().join("a.png"),
+            gt: Some(dir.path().join("a.npy")),
+        },
+        SparsifyFrame {
+            stem: "b".into(),
+            image: dir.path().join("a.png"),
+            gt: None,
+        },
+    ];
+    let out = dir.path().join("out");
+    let opts = SparsifyOptions::default();
+    let results = sparsify_dataset(&frames, &out, &opts, false, "0.1.0").expect("run");
+    let a = results[0].1.as_ref().expect("frame a");
+    assert_eq!(results[0].0, "a");
+    let direct = sparsify_frame(&grey, &depth, 96, 64, "a", &opts).expect("frame");
+    assert_eq!(a, &direct, "the decoded PNG gives the in-memory result");
+    assert_eq!(
+        std::fs::read_to_string(points_path(&out, "a")).expect("csv"),
+        points_csv(&direct.points)
+    );
+    let err = results[1].1.as_ref().expect_err("no GT");
+    assert!(err.to_string().contains("no ground truth gt/b.*"), "{err}");
+    assert!(
+        !points_path(&out, "b").exists(),
+        "a failed frame writes nothing"
+    );
+    assert!(out.join("sparsify.json").is_file());
+    let err = sparsify_dataset(&frames, &out, &opts, false, "0.1.0").expect_err("existing CSV");
+    assert!(err.to_string().contains("already exists"), "{err}");
+    sparsify_dataset(&frames, &out, &opts, true, "0.1.0").expect("--force");
+}
