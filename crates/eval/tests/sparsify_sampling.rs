@@ -255,15 +255,15 @@ fn dataset_run_writes_csvs_and_json_and_refuses_to_overwrite() {
     let out = dir.path().join("out");
     let opts = SparsifyOptions::default();
     let results = sparsify_dataset(&frames, &out, &opts, false, "0.1.0").expect("run");
-    let a = results[0].1.as_ref().expect("frame a");
-    assert_eq!(results[0].0, "a");
+    let a = results[0].result.as_ref().expect("frame a");
+    assert_eq!(results[0].stem, "a");
     let direct = sparsify_frame(&grey, &depth, 96, 64, "a", &opts).expect("frame");
     assert_eq!(a, &direct, "the decoded PNG gives the in-memory result");
     assert_eq!(
         std::fs::read_to_string(points_path(&out, "a")).expect("csv"),
         points_csv(&direct.points)
     );
-    let err = results[1].1.as_ref().expect_err("no GT");
+    let err = results[1].result.as_ref().expect_err("no GT");
     assert!(err.to_string().contains("no ground truth gt/b.*"), "{err}");
     assert!(
         !points_path(&out, "b").exists(),

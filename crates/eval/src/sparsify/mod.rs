@@ -12,7 +12,7 @@ use serde::Serialize;
 
 pub use corners::{corner_min_eigenvalues, good_features_to_track};
 pub use grey::{decode_grey, read_grey, GreyImage};
-pub use run::{points_path, sparsify_dataset, SparsifyFrame};
+pub use run::{points_path, sparsify_dataset, SparsifyFrame, SparsifyOutcome};
 
 use crate::metrics::is_valid_gt;
 use crate::Error;

@@ -20,6 +20,15 @@ pub struct SparsifyFrame {
     pub gt: Option<PathBuf>,
 }
 
+/// What became of one frame.
+#[derive(Debug)]
+pub struct SparsifyOutcome {
+    /// The frame's stem.
+    pub stem: String,
+    /// Its points (written to [`points_path`]) or why the frame failed (nothing written).
+    pub result: Result<Sampled, Error>,
+}
+
 /// `DIR/sparse/<stem>.csv`.
 pub fn points_path(out: &Path, stem: &str) -> PathBuf {
     out.join("sparse").join(format!("{stem}.csv"))
@@ -35,7 +44,7 @@ pub fn sparsify_dataset(
     opts: &SparsifyOptions,
     force: bool,
     version: &str,
-) -> Result<Vec<(String, Result<Sampled, Error>)>, Error> {
+) -> Result<Vec<SparsifyOutcome>, Error> {
     if !force {
         if let Some(existing) = frames
             .iter()
@@ -60,7 +69,10 @@ pub fn sparsify_dataset(
     )?;
     Ok(frames
         .iter()
-        .map(|f| (f.stem.clone(), sparsify_one(f, out, opts)))
+        .map(|f| SparsifyOutcome {
+            stem: f.stem.clone(),
+            result: sparsify_one(f, out, opts),
+        })
         .collect())
 }
 
