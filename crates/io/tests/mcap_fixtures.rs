@@ -313,3 +313,10 @@ fn intrinsics_option_replaces_camera_info() {
     assert_eq!(ci.p[0], i.fx);
     assert_eq!(ci.header, frames[0].header);
 }
+
+#[test]
+fn replay_can_be_shared_across_threads() {
+    fn assert_send_sync<T: Send + Sync>() {}
+    assert_send_sync::<McapReplay>();
+    assert_send_sync::<ReplayFrame>();
+}

@@ -118,6 +118,8 @@ pub struct McapReplay {
     warnings: Mutex<Vec<String>>,
     warned: Mutex<BTreeSet<String>>,
     skipped: AtomicUsize,
+    /// The projector of the last intrinsics used (the fold radius is computed once per camera).
+    projector: Mutex<Option<(Intrinsics, Projector)>>,
 }
 
 impl McapReplay {
@@ -170,6 +172,7 @@ impl McapReplay {
             warnings,
             warned: Mutex::new(BTreeSet::new()),
             skipped: AtomicUsize::new(0),
+            projector: Mutex::new(None),
         };
         replay
             .skipped
@@ -463,6 +466,19 @@ impl McapReplay {
         Ok((header, image, publish))
     }
 
+    /// A projector for `intr`, reused while the intrinsics stay the same.
+    fn projector_for(&self, intr: &Intrinsics) -> Projector {
+        let mut cached = self.projector.lock().unwrap_or_else(|p| p.into_inner());
+        match cached.as_ref() {
+            Some((i, p)) if i == intr => p.clone(),
+            _ => {
+                let p = Projector::new(intr);
+                *cached = Some((*intr, p.clone()));
+                p
+            }
+        }
+    }
+
     /// The camera_info with the nearest stamp (ties: the earlier).
     fn nearest_info(&self, t: i64) -> Option<&CameraInfo> {
         nearest_stamp(&self.info_stamps, t).map(|i| &self.infos[i])
@@ -599,7 +615,7 @@ impl McapReplay {
         };
         match extrinsic {
             Ok(e) => {
-                let projector = Projector::new(&frame.intrinsics);
+                let projector = self.projector_for(&frame.intrinsics);
                 let (kept, dropped) = project_points(
                     &cloud.points,
                     &e,

@@ -8,22 +8,34 @@ use crate::camera::{Distortion, Intrinsics};
 pub enum CameraInfoError {
     /// fx, fy not finite and positive or cx, cy not finite.
     #[error("camera_info on {topic} is not calibrated (K = {k:?})")]
-    NotCalibrated { topic: String, k: [f64; 9] },
+    NotCalibrated {
+        /// The camera_info topic.
+        topic: String,
+        /// Its K.
+        k: [f64; 9],
+    },
     /// More coefficients than the model has, and not all zero.
     #[error(
         "camera_info on {topic}: distortion model {model} takes {max} coefficients, D = {d:?}"
     )]
     ExtraCoefficients {
+        /// The camera_info topic.
         topic: String,
+        /// Its distortion model.
         model: String,
+        /// Coefficients the model takes.
         max: usize,
+        /// Its D.
         d: Vec<f64>,
     },
     /// A model outside the supported list with a non-zero D.
     #[error("camera_info on {topic}: unsupported distortion model \"{model}\" with D = {d:?}")]
     UnknownModel {
+        /// The camera_info topic.
         topic: String,
+        /// Its distortion model.
         model: String,
+        /// Its D.
         d: Vec<f64>,
     },
 }

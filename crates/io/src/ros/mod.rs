@@ -75,16 +75,23 @@ pub enum DecodeError {
     /// A read ran past the end of the message.
     #[error("field \"{field}\": needs {need} bytes at byte {at}, the message has {len}")]
     Truncated {
+        /// Field being read.
         field: &'static str,
+        /// Bytes it needs.
         need: usize,
+        /// Offset of the read in the message.
         at: usize,
+        /// Message length.
         len: usize,
     },
     /// A sequence count cannot fit in the bytes that are left.
     #[error("field \"{field}\": count {count} does not fit in the {remaining} bytes left")]
     CountTooLarge {
+        /// The sequence field.
         field: &'static str,
+        /// Its claimed element count.
         count: usize,
+        /// Bytes left in the message.
         remaining: usize,
     },
     /// The CDR encapsulation header is not plain CDR.
@@ -92,25 +99,42 @@ pub enum DecodeError {
     Encapsulation(u8, u8),
     /// A CDR string whose last byte is not NUL.
     #[error("field \"{field}\": string not NUL-terminated")]
-    StringNotTerminated { field: &'static str },
+    StringNotTerminated {
+        /// The string field.
+        field: &'static str,
+    },
     /// A string that is not UTF-8.
     #[error("field \"{field}\": invalid UTF-8")]
-    Utf8 { field: &'static str },
+    Utf8 {
+        /// The string field.
+        field: &'static str,
+    },
     /// A PointCloud2 without one of x, y, z.
     #[error("field \"{name}\" missing (fields present: {})", present.join(", "))]
     MissingField {
+        /// `x`, `y` or `z`.
         name: &'static str,
+        /// The field names the cloud has.
         present: Vec<String>,
     },
     /// A PointField datatype outside 1..=8.
     #[error("field \"{field}\": unknown datatype {datatype}")]
-    Datatype { field: &'static str, datatype: u8 },
+    Datatype {
+        /// `x`, `y` or `z`.
+        field: &'static str,
+        /// The datatype value found.
+        datatype: u8,
+    },
     /// A coordinate field that does not fit inside a point.
     #[error("field \"{field}\": offset {offset} + {size} bytes exceeds point_step {point_step}")]
     FieldBeyondStep {
+        /// `x`, `y` or `z`.
         field: &'static str,
+        /// Its offset in the point.
         offset: u32,
+        /// Its size in bytes.
         size: u32,
+        /// The cloud's point_step.
         point_step: u32,
     },
     /// Cloud or image dimensions inconsistent with step / data length.
