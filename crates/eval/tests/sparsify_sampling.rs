@@ -274,3 +274,20 @@ fn dataset_run_writes_csvs_and_json_and_refuses_to_overwrite() {
     assert!(err.to_string().contains("already exists"), "{err}");
     sparsify_dataset(&frames, &out, &opts, true, "0.1.0").expect("--force");
 }
+
+#[test]
+fn corners_at_640x480_take_milliseconds() {
+    let (w, h) = (640, 480);
+    let grey: Vec<u8> = (0..w * h)
+        .map(|i| (((i % w) / 7 + (i / w) / 5) % 2 * 180 + (i * 7919 % 31)) as u8)
+        .collect();
+    let start = std::time::Instant::now();
+    let corners = good_features_to_track(&grey, w, h, 100, 0.01, 10.0);
+    let elapsed = start.elapsed();
+    eprintln!(
+        "goodFeaturesToTrack 640x480: {elapsed:?}, {} corners",
+        corners.len()
+    );
+    assert_eq!(corners.len(), 100);
+    assert!(elapsed.as_secs_f64() < 2.0);
+}
