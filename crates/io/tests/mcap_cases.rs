@@ -353,3 +353,85 @@ fn damaged_logs_never_panic() {
     println!("damaged logs: {opened} opened, {failed} refused");
     assert!(opened > 0 && failed > 0);
 }
+
+/// File offset of the first chunk whose records hold `topic` messages, from the summary.
+fn chunk_with(bytes: &[u8], topic: &str) -> u64 {
+    let summary = mcap::Summary::read(bytes).unwrap().unwrap();
+    let id = summary
+        .channels
+        .values()
+        .find(|c| c.topic == topic)
+        .unwrap()
+        .id;
+    let mut chunks = summary.chunk_indexes.clone();
+    chunks.sort_by_key(|c| c.chunk_start_offset);
+    chunks
+        .iter()
+        .find(|c| c.message_index_offsets.contains_key(&id))
+        .unwrap()
+        .chunk_start_offset
+}
+
+/// Chunk damage (spec/io.md 2.1): an error naming the chunk's byte offset, or with
+/// `--skip-bad` a warning and the chunk's messages left out; on both container paths.
+#[test]
+fn damaged_chunks_are_errors_or_skipped() {
+    let original = std::fs::read(case("chain_packed.mcap")).unwrap();
+    let chunk = chunk_with(&original, "/lidar/points") as usize;
+    // Chunk body: message start/end (16), uncompressed size (8), uncompressed CRC (4), then
+    // the compression string (u32 length + bytes).
+    let crc_at = chunk + 9 + 24;
+    let name_at = crc_at + 4 + 4;
+    assert_eq!(&original[name_at..name_at + 4], b"zstd");
+    let dir = tempfile::tempdir().unwrap();
+    for (what, edit, reason) in [
+        ("crc", crc_at, "chunk CRC mismatch"),
+        (
+            "compression",
+            name_at + 3,
+            "unsupported chunk compression \"zstx\"",
+        ),
+    ] {
+        for streamed in [false, true] {
+            let mut bytes = original.clone();
+            bytes[edit] = if what == "crc" {
+                bytes[edit] ^ 0x55
+            } else {
+                b'x'
+            };
+            if streamed {
+                let n = bytes.len();
+                bytes[n - 1] ^= 0xff; // unreadable end magic: the streaming path
+            }
+            let path = dir.path().join(format!("{what}-{streamed}.mcap"));
+            std::fs::write(&path, &bytes).unwrap();
+            let e = McapReplay::open(&path, ReplayOptions::default())
+                .err()
+                .unwrap()
+                .to_string();
+            assert!(
+                e.contains(&format!("chunk at byte {chunk}")) && e.contains(reason),
+                "{what} {streamed}: {e}"
+            );
+            let opts = ReplayOptions {
+                skip_bad: true,
+                ..ReplayOptions::default()
+            };
+            let replay = McapReplay::open(&path, opts).unwrap();
+            assert_eq!(replay.indexed(), !streamed);
+            assert!(replay.skipped_messages() >= 1);
+            let warnings = replay.take_warnings();
+            let about: Vec<_> = warnings
+                .iter()
+                .filter(|w| w.contains(&format!("chunk at byte {chunk}")))
+                .collect();
+            assert_eq!(
+                about.len(),
+                1,
+                "{what} {streamed}: one warning per chunk: {warnings:?}"
+            );
+            // frames whose images lie in other chunks still come out
+            assert!(replay.frames().any(|f| f.is_ok()), "{what} {streamed}");
+        }
+    }
+}

@@ -55,7 +55,7 @@ pub(crate) struct Container {
     /// Chunks skipped as damaged (with `skip_bad`).
     pub skipped_chunks: usize,
     /// The most recently decompressed chunk, by file offset.
-    cache: Mutex<Option<(u64, Arc<Vec<u8>>)>>,
+    cache: Mutex<Option<(u64, Result<Arc<Vec<u8>>, String>)>>,
 }
 
 const RECORD_PREFIX: usize = 9;
@@ -332,7 +332,9 @@ impl Container {
                             self.path.display()
                         ));
                     }
-                    Err(reason) => return Err(self.at(pos, reason)),
+                    Err(reason) => {
+                        return Err(self.container_error(format!("chunk at byte {pos}: {reason}")))
+                    }
                 },
                 op::DATA_END | op::FOOTER => {
                     ended = true;
@@ -393,26 +395,26 @@ impl Container {
         Ok(())
     }
 
-    /// The decompressed records of the chunk at `offset` (one chunk kept in a cache, since
-    /// messages are visited in roughly file order).
+    /// The decompressed records of the chunk at `offset`. The last chunk's outcome is kept
+    /// (messages are visited in roughly file order), a failure too, so the messages of a
+    /// damaged chunk do not decompress it again each.
     fn chunk(&self, offset: u64) -> Result<Arc<Vec<u8>>, Error> {
         let mut cache = self.cache.lock().unwrap_or_else(|p| p.into_inner());
-        if let Some((at, records)) = cache.as_ref() {
-            if *at == offset {
-                return Ok(records.clone());
+        let outcome = match cache.as_ref() {
+            Some((at, outcome)) if *at == offset => outcome.clone(),
+            _ => {
+                let outcome = usize::try_from(offset)
+                    .ok()
+                    .and_then(|at| frame(&self.bytes, at))
+                    .filter(|f| f.opcode == op::CHUNK)
+                    .ok_or_else(|| format!("no chunk at byte {offset}"))
+                    .and_then(|f| chunk_records(f.body).map(Arc::new))
+                    .map_err(|r| format!("chunk at byte {offset}: {r}"));
+                *cache = Some((offset, outcome.clone()));
+                outcome
             }
-        }
-        let f = usize::try_from(offset)
-            .ok()
-            .and_then(|at| frame(&self.bytes, at))
-            .filter(|f| f.opcode == op::CHUNK)
-            .ok_or_else(|| self.container_error(format!("no chunk at byte {offset}")))?;
-        let records = Arc::new(
-            chunk_records(f.body)
-                .map_err(|r| self.container_error(format!("chunk at byte {offset}: {r}")))?,
-        );
-        *cache = Some((offset, records.clone()));
-        Ok(records)
+        };
+        outcome.map_err(|r| self.container_error(r))
     }
 
     /// Calls `f` with the record of message `m`.

@@ -205,7 +205,14 @@ impl McapReplay {
             return Err(e);
         }
         self.skipped.fetch_add(1, Ordering::Relaxed);
-        self.warn(format!("skipped: {e}"));
+        match e {
+            // one warning per damaged chunk, not per message in it
+            Error::Container { .. } => {
+                let text = format!("skipped: {e}");
+                self.warn_once(text.clone(), || text);
+            }
+            _ => self.warn(format!("skipped: {e}")),
+        }
         Ok(())
     }
 
