@@ -39,6 +39,9 @@ pub(crate) struct MessageRecord<'a> {
     pub data: &'a [u8],
 }
 
+/// A decompressed chunk's records, or why it could not be read.
+type ChunkOutcome = Result<Arc<Vec<u8>>, String>;
+
 /// An MCAP file held in memory with its message list.
 pub(crate) struct Container {
     path: PathBuf,
@@ -55,7 +58,7 @@ pub(crate) struct Container {
     /// Chunks skipped as damaged (with `skip_bad`).
     pub skipped_chunks: usize,
     /// The most recently decompressed chunk, by file offset.
-    cache: Mutex<Option<(u64, Result<Arc<Vec<u8>>, String>)>>,
+    cache: Mutex<Option<(u64, ChunkOutcome)>>,
 }
 
 const RECORD_PREFIX: usize = 9;
