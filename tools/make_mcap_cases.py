@@ -19,7 +19,8 @@ Cases:
   ros1_lz4.mcap       ros1, lz4 chunks; mono16 at half resolution with binning 2; big-endian
                       TI layout (step 32); plumb_bob; tf/tfMessage + tf2_msgs/TFMessage
   two_cameras.mcap    two camera topics (+ a 32FC1 depth topic and /dcomplete/depth, both
-                      not candidates), two camera_info namespaces
+                      not candidates), two camera_info namespaces; two cam0 images share a
+                      stamp
   no_tf.mcap          the radar frame is not in the tf tree
   bad_messages.mcap   one PointCloud2 with z beyond point_step, one Image with short data
 """
@@ -512,13 +513,16 @@ def two_cameras(expected):
         stamp = T0 + 100 * MS * (i + 1)
         log.put("/radar/points", pc2(stamp, "radar", [np.array([5.0, 0.0, 0.1], np.float32)], "ti"), stamp + MS)
         for c in ("cam0", "cam1"):
-            log.put(f"/{c}/image_raw", raw_image(stamp, f"{c}_optical", 16, 12, "rgb8", 3, 0), stamp + 2 * MS)
+            # cam0's second image repeats the first one's stamp (output name <stamp>-1)
+            img_stamp = T0 + 100 * MS if (c, i) == ("cam0", 1) else stamp
+            log.put(f"/{c}/image_raw", raw_image(img_stamp, f"{c}_optical", 16, 12, "rgb8", 3, 0), stamp + 2 * MS)
             log.put(f"/{c}/camera_info", cam_info(cam, stamp, f"{c}_optical"), stamp + 2 * MS)
         if i < 2:
             for t in ("/cam1/depth/image_raw", "/dcomplete/depth"):
                 log.put(t, raw_image(stamp, "cam1_optical", 16, 12, "32FC1", 4, 0), stamp + 3 * MS)
     log.finish()
-    expected["two_cameras.mcap"] = {"image_topics": [["/cam0/image_raw", 3], ["/cam1/image_raw", 3]]}
+    expected["two_cameras.mcap"] = {"image_topics": [["/cam0/image_raw", 3], ["/cam1/image_raw", 3]],
+                                    "cam0_stems": [str(T0 + 100 * MS), f"{T0 + 100 * MS}-1", str(T0 + 300 * MS)]}
 
 
 def no_tf(expected):

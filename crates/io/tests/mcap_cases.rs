@@ -207,6 +207,24 @@ fn several_image_topics_are_listed() {
             path.display()
         )
     );
+    // a repeated stamp gets the output name <stamp>-1
+    let opts = ReplayOptions {
+        image_topic: Some("/cam0/image_raw".into()),
+        ..ReplayOptions::default()
+    };
+    let replay = McapReplay::open(&path, opts).unwrap();
+    let stems: Vec<String> = all_frames(&replay).into_iter().map(|f| f.stem).collect();
+    let want: Vec<String> = expected("two_cameras.mcap")["cam0_stems"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|v| v.as_str().unwrap().to_string())
+        .collect();
+    assert_eq!(stems, want);
+    assert!(replay
+        .take_warnings()
+        .iter()
+        .any(|w| w.contains("repeated")));
     // choosing the image picks the camera_info of its namespace
     let opts = ReplayOptions {
         image_topic: Some("/cam1/image_raw".into()),
