@@ -30,34 +30,40 @@ fn attention_blocked(qkv: &[f32], t: usize, d: usize, heads: usize, out: &mut [f
     );
     let dh = d / heads;
     let row = 3 * d;
-    // Per head: K (`t x dh`) and V^T (`dh x t`), both as packed left operands.
-    let (k_len, vt_len) = (packed_a_len(t, dh), packed_a_len(dh, t));
-    let mut packed = vec![0.0; heads * (k_len + vt_len)];
+    // Per head and key block: K (`nk x dh`) then V^T (`dh x nk`), as packed left operands.
+    let half = |k0: usize| packed_a_len(bk.min(t - k0), dh).max(packed_a_len(dh, bk.min(t - k0)));
+    let head_len: usize = (0..t).step_by(bk).map(|k0| 2 * half(k0)).sum();
+    let mut packed = vec![0.0; heads * head_len];
     packed
-        .par_chunks_mut(k_len + vt_len)
+        .par_chunks_mut(head_len)
         .enumerate()
-        .for_each(|(h, buf)| {
-            let (k, vt) = buf.split_at_mut(k_len);
-            pack_a(
-                MatRef {
-                    data: &qkv[d + h * dh..],
-                    rs: row,
-                    cs: 1,
-                },
-                t,
-                dh,
-                k,
-            );
-            pack_a(
-                MatRef {
-                    data: &qkv[2 * d + h * dh..],
-                    rs: 1,
-                    cs: row,
-                },
-                dh,
-                t,
-                vt,
-            );
+        .for_each(|(h, mut buf)| {
+            for k0 in (0..t).step_by(bk) {
+                let nk = bk.min(t - k0);
+                let (block, rest) = buf.split_at_mut(2 * half(k0));
+                let (k, vt) = block.split_at_mut(half(k0));
+                pack_a(
+                    MatRef {
+                        data: &qkv[k0 * row + d + h * dh..],
+                        rs: row,
+                        cs: 1,
+                    },
+                    nk,
+                    dh,
+                    k,
+                );
+                pack_a(
+                    MatRef {
+                        data: &qkv[k0 * row + 2 * d + h * dh..],
+                        rs: 1,
+                        cs: row,
+                    },
+                    dh,
+                    nk,
+                    vt,
+                );
+                buf = rest;
+            }
         });
     let scale = (dh as f32).powf(-0.5);
     let q_len = dh * NR;
@@ -73,8 +79,7 @@ fn attention_blocked(qkv: &[f32], t: usize, d: usize, heads: usize, out: &mut [f
                 let (max, s) = s.split_at_mut(NR);
                 let (sum, rescale) = s.split_at_mut(NR);
                 for h in 0..heads {
-                    let head = &packed[h * (k_len + vt_len)..][..k_len + vt_len];
-                    let (k, vt) = head.split_at(k_len);
+                    let mut head = &packed[h * head_len..][..head_len];
                     // Q^T as the packed right operand; the scale is applied to q before the
                     // product, as the reference does.
                     pack_b(
@@ -93,22 +98,16 @@ fn attention_blocked(qkv: &[f32], t: usize, d: usize, heads: usize, out: &mut [f
                     acc.fill(0.0);
                     for k0 in (0..t).step_by(bk) {
                         let nk = bk.min(t - k0);
+                        let (block, rest) = head.split_at(2 * half(k0));
+                        head = rest;
+                        let (k, vt) = block.split_at(half(k0));
                         let tile = &mut scores[..nk * NR];
-                        gemm_packed(nk, NR, dh, &k[k0 * dh..], q, tile, NR, false);
+                        // S^T = K Q^T, then the online softmax down its columns.
+                        gemm_packed(nk, NR, dh, k, q, tile, NR, false);
                         online_softmax(tile, max, sum, rescale);
-                        for (a, r) in acc
-                            .chunks_exact_mut(NR)
-                            .flat_map(|a| a.iter_mut().zip(rescale.iter()))
-                        {
-                            *a *= r;
-                        }
-                        // O^T += V^T P^T, one A panel (MR head channels) at a time because the
-                        // key block is a slice of each panel.
-                        for i in 0..dh.div_ceil(MR) {
-                            let rows = MR.min(dh - i * MR);
-                            let a = &vt[(i * t + k0) * MR..];
-                            gemm_packed(rows, NR, nk, a, tile, &mut acc[i * MR * NR..], NR, true);
-                        }
+                        scale_columns(acc, rescale);
+                        // O^T += V^T P^T: the probability tile is already a packed right operand.
+                        gemm_packed(dh, NR, nk, vt, tile, acc, NR, true);
                     }
                     for (qi, dst) in out.chunks_exact_mut(d).enumerate().take(nq) {
                         let inv = 1.0 / sum[qi];
@@ -119,6 +118,15 @@ fn attention_blocked(qkv: &[f32], t: usize, d: usize, heads: usize, out: &mut [f
                 }
             });
         });
+}
+
+super::math::multiversion! {
+    /// Multiplies every row of an `rows x NR` tile by `factor` elementwise.
+    fn scale_columns(tile: &mut [f32], factor: &[f32]) {
+        for row in tile.chunks_exact_mut(NR) {
+            row.iter_mut().zip(factor).for_each(|(v, &f)| *v *= f);
+        }
+    }
 }
 
 super::math::multiversion! {

@@ -2,9 +2,11 @@
 //! portable fallback). Weights are packed once at load; activations are packed per call
 //! into thread-local scratch.
 //!
-//! Layouts: `A` (`m x k`) packed in panels of [`MR`] rows, `a[(panel k + p) MR + r]`;
-//! `B` (`k x n`) packed in panels of [`NR`] columns, `b[(panel k + p) NR + c]`; both zero
-//! padded to whole panels. `C` is row-major with any row stride.
+//! Layouts: `A` (`m x k`) packed in panels of [`MR`] rows and depth blocks of `KC`, so that
+//! the panels one pass streams are contiguous: block `p0` holds, panel after panel, `kc`
+//! steps of `MR` values. `B` (`k x n`) packed in panels of [`NR`] columns,
+//! `b[(panel k + p) NR + c]`. Both are zero padded to whole panels. `C` is row-major with
+//! any row stride.
 
 /// Rows of a micro-tile (A panel height).
 pub(crate) const MR: usize = 6;
@@ -63,40 +65,35 @@ pub fn packed_b_len(k: usize, n: usize) -> usize {
     n.div_ceil(NR) * NR * k
 }
 
-/// Packs rows `0..m`, columns `0..k` of `a` into MR-row panels.
+/// Packs rows `0..m`, columns `0..k` of `a` into MR-row panels, depth-blocked by `KC`.
 pub fn pack_a(a: MatRef, m: usize, k: usize, out: &mut [f32]) {
     assert!(
         a.fits(m, k) && out.len() >= packed_a_len(m, k),
         "pack_a sizes"
     );
-    if m == 0 || k == 0 {
-        return;
-    }
-    for (panel, dst) in out
-        .chunks_exact_mut(MR * k)
-        .take(m.div_ceil(MR))
-        .enumerate()
-    {
-        let r0 = panel * MR;
-        let rows = MR.min(m - r0);
-        if a.cs == 1 {
-            // Row-major source: each row is a contiguous run, written with stride MR.
-            for r in 0..MR {
-                if r < rows {
-                    let src = &a.data[(r0 + r) * a.rs..][..k];
-                    dst.iter_mut()
-                        .skip(r)
-                        .step_by(MR)
-                        .zip(src)
-                        .for_each(|(d, &v)| *d = v);
-                } else {
-                    dst.iter_mut().skip(r).step_by(MR).for_each(|d| *d = 0.0);
+    let panels = m.div_ceil(MR);
+    for p0 in (0..k).step_by(KC) {
+        let kc = KC.min(k - p0);
+        let block = &mut out[p0 * panels * MR..][..kc * panels * MR];
+        for (panel, dst) in block.chunks_exact_mut(kc * MR).enumerate() {
+            let r0 = panel * MR;
+            let rows = MR.min(m - r0);
+            if a.cs == 1 {
+                // Row-major source: each row is a contiguous run, written with stride MR.
+                for r in 0..MR {
+                    let lane = dst.iter_mut().skip(r).step_by(MR);
+                    if r < rows {
+                        let src = &a.data[(r0 + r) * a.rs + p0..][..kc];
+                        lane.zip(src).for_each(|(d, &v)| *d = v);
+                    } else {
+                        lane.for_each(|d| *d = 0.0);
+                    }
                 }
-            }
-        } else {
-            for (p, step) in dst.chunks_exact_mut(MR).enumerate() {
-                for (r, v) in step.iter_mut().enumerate() {
-                    *v = if r < rows { a.at(r0 + r, p) } else { 0.0 };
+            } else {
+                for (p, step) in dst.chunks_exact_mut(MR).enumerate() {
+                    for (r, v) in step.iter_mut().enumerate() {
+                        *v = if r < rows { a.at(r0 + r, p0 + p) } else { 0.0 };
+                    }
                 }
             }
         }
@@ -206,7 +203,7 @@ pub(crate) unsafe fn gemm_packed_raw(
                 let bp = &b[(j * k + p0) * NR..][..kc * NR];
                 for i in i0..panels.min(i0 + MC_PANELS) {
                     let mr = MR.min(m - i * MR);
-                    let ap = &a[(i * k + p0) * MR..][..kc * MR];
+                    let ap = &a[(p0 * panels + i * kc) * MR..][..kc * MR];
                     kernel(kc, ap, bp, c.add(i * MR * ldc + j * NR), ldc, mr, nr, add);
                 }
             }

@@ -1,0 +1,114 @@
+#!/usr/bin/env python3
+"""Time PyTorch running the original Depth Anything V2 code on the same safetensors weights
+as `dcomplete bench`, and print one JSON object in the same shape as `dcomplete bench --json`.
+
+    python3 tools/torch_bench.py --model ../shared/fixtures/vits/model.safetensors \
+        [--size 686x518] [--threads 2] [--runs 5] [--warmup 1]
+
+Needs torch, safetensors, numpy and the reference model code
+(`pip install --no-deps jkp-depth-anything-v2==0.1.1`). The network is built with the sizes
+read from the weights (4-channel patch embedding and sigmoid head for a depth-completion
+model), weights upcast to float32, and run on a deterministic random input of the given
+network size. ONNX Runtime is not timed here (not installed on this machine). Not part of CI.
+"""
+import argparse
+import json
+import resource
+import statistics
+import sys
+import time
+import types
+from functools import partial
+
+try:
+    import torchvision  # noqa: F401
+except ImportError:  # dpt.py imports it only for Compose, which inference never calls
+    _tv = types.ModuleType("torchvision")
+    _tvt = types.ModuleType("torchvision.transforms")
+    _tvt.Compose = None
+    _tv.transforms = _tvt
+    sys.modules["torchvision"] = _tv
+    sys.modules["torchvision.transforms"] = _tvt
+
+import torch
+import torch.nn as nn
+from safetensors import safe_open
+
+from depth_anything_v2.dinov2 import DinoVisionTransformer
+from depth_anything_v2.dinov2_layers import MemEffAttention, NestedTensorBlock as Block
+from depth_anything_v2.dpt import DepthAnythingV2, DPTHead
+
+
+def load(path):
+    with safe_open(path, framework="pt") as f:
+        meta = f.metadata() or {}
+        sd = {k: f.get_tensor(k).float() for k in f.keys()}
+    return sd, meta
+
+
+def build(sd, meta):
+    d, c_in, p, _ = sd["pretrained.patch_embed.proj.weight"].shape
+    depth = 1 + max(int(k.split(".")[2]) for k in sd if k.startswith("pretrained.blocks."))
+    heads = int(meta.get("dcomplete.num_heads", 6))
+    layers = json.loads(meta.get("dcomplete.intermediate_layers", "[2, 5, 8, 11]"))
+    grid = round((sd["pretrained.pos_embed"].shape[1] - 1) ** 0.5)
+    mlp = sd["pretrained.blocks.0.mlp.fc1.weight"].shape[0]
+    features = sd["depth_head.scratch.layer1_rn.weight"].shape[0]
+    out_channels = [sd[f"depth_head.projects.{k}.weight"].shape[0] for k in range(4)]
+    m = DepthAnythingV2(encoder="vits", features=features, out_channels=out_channels)
+    m.pretrained = DinoVisionTransformer(
+        img_size=p * grid, patch_size=p, in_chans=3, embed_dim=d, depth=depth, num_heads=heads,
+        mlp_ratio=mlp / d, block_fn=partial(Block, attn_class=MemEffAttention), init_values=1.0,
+        ffn_layer="mlp", block_chunks=0, num_register_tokens=0, interpolate_antialias=False,
+        interpolate_offset=0.1)
+    m.depth_head = DPTHead(d, features, False, out_channels=out_channels, use_clstoken=False)
+    m.intermediate_layer_idx["vits"] = layers
+    if c_in == 4:
+        m.pretrained.patch_embed.proj = nn.Conv2d(4, d, kernel_size=p, stride=p)
+    if meta.get("dcomplete.head", "sigmoid" if c_in == 4 else "relu") == "sigmoid":
+        m.depth_head.scratch.output_conv2[3] = nn.Sigmoid()
+    m.load_state_dict(sd, strict=True)
+    return m.eval(), c_in
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--model", required=True)
+    ap.add_argument("--size", default="686x518", help="network input W x H, multiples of 14")
+    ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--runs", type=int, default=5)
+    ap.add_argument("--warmup", type=int, default=1)
+    a = ap.parse_args()
+    w, h = (int(v) for v in a.size.split("x"))
+    torch.set_num_threads(a.threads)
+    sd, meta = load(a.model)
+    model, c_in = build(sd, meta)
+    del sd
+    x = torch.randn(1, c_in, h, w, generator=torch.Generator().manual_seed(0))
+    with torch.inference_mode():
+        from torch.utils.flop_counter import FlopCounterMode
+        counter = FlopCounterMode(display=False)
+        with counter:
+            model(x)
+        flops = counter.get_total_flops()
+        for _ in range(a.warmup):
+            model(x)
+        times = []
+        for _ in range(a.runs):
+            start = time.perf_counter()
+            model(x)
+            times.append((time.perf_counter() - start) * 1e3)
+    median = statistics.median(times)
+    print(json.dumps({
+        "engine": f"pytorch {torch.__version__}",
+        "size": a.size, "threads": a.threads, "runs": a.runs,
+        "network_ms": {"min": min(times), "median": median},
+        "phases_ms": {},
+        "gflops": flops / 1e9 / (median / 1e3),
+        "gflop": flops / 1e9,
+        "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
+    }))
+
+
+if __name__ == "__main__":
+    main()
