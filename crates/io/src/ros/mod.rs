@@ -153,3 +153,133 @@ pub enum DecodeError {
     #[error("compressed image does not decode: {0}")]
     Compressed(String),
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn schema_names_with_and_without_the_msg_infix() {
+        assert_eq!(
+            MessageKind::from_schema_name("sensor_msgs/msg/Image"),
+            Some(MessageKind::Image)
+        );
+        assert_eq!(
+            MessageKind::from_schema_name("sensor_msgs/Image"),
+            Some(MessageKind::Image)
+        );
+        assert_eq!(
+            MessageKind::from_schema_name("tf/tfMessage"),
+            Some(MessageKind::TfMessage)
+        );
+        assert_eq!(
+            MessageKind::from_schema_name("tf2_msgs/msg/TFMessage"),
+            Some(MessageKind::TfMessage)
+        );
+        assert_eq!(
+            MessageKind::from_schema_name("foxglove.CompressedImage"),
+            None
+        );
+        assert_eq!(Wire::from_message_encoding("json"), None);
+    }
+
+    /// Valid messages with random byte flips, huge counts and truncations, through every
+    /// decoder in both wires: errors, never panics.
+    #[test]
+    fn decoders_never_panic_on_mutated_messages() {
+        let header = Header {
+            stamp_ns: 1_700_000_000_123_456_789,
+            frame_id: "cam".into(),
+        };
+        let data = [7u8; 48];
+        let seeds = [
+            encode_image(&Image {
+                header: header.clone(),
+                height: 2,
+                width: 4,
+                encoding: "rgb8".into(),
+                is_bigendian: 0,
+                step: 12,
+                data: &data[..24],
+            })
+            .unwrap(),
+            encode_compressed_image(&CompressedImage {
+                header: header.clone(),
+                format: "png".into(),
+                data: &data,
+            })
+            .unwrap(),
+            encode_camera_info(&CameraInfo {
+                header: header.clone(),
+                height: 2,
+                width: 4,
+                distortion_model: "plumb_bob".into(),
+                d: vec![0.1; 5],
+                k: [1.0; 9],
+                r: [0.0; 9],
+                p: [0.0; 12],
+                binning_x: 0,
+                binning_y: 0,
+                roi: RegionOfInterest::default(),
+            })
+            .unwrap(),
+            encode_tf_message(&TfMessage {
+                transforms: vec![
+                    TransformStamped {
+                        header: header.clone(),
+                        child_frame_id: "child".into(),
+                        translation: [1.0; 3],
+                        rotation: [0.0, 0.0, 0.0, 1.0],
+                    };
+                    2
+                ],
+            })
+            .unwrap(),
+        ];
+        let mut state = 0x2545_F491_4F6C_DD1Du64;
+        let mut next = move || {
+            state ^= state << 13;
+            state ^= state >> 7;
+            state ^= state << 17;
+            state
+        };
+        let (mut ok, mut err) = (0usize, 0usize);
+        for seed in &seeds {
+            for trial in 0..2000 {
+                let mut b = seed.clone();
+                match trial % 3 {
+                    0 => b.truncate((next() as usize) % (b.len() + 1)),
+                    1 => {
+                        let at = 4 + (next() as usize) % (b.len() - 4);
+                        b[at] = next() as u8;
+                    }
+                    _ => {
+                        let at = 4 + (next() as usize) % (b.len() - 8);
+                        b[at..at + 4].copy_from_slice(&(next() as u32 | 0x8000_0000).to_le_bytes());
+                    }
+                }
+                for wire in [Wire::Cdr, Wire::Ros1] {
+                    let results = [
+                        decode_image_msg(&b, wire)
+                            .map(|m| decode_raw_image(&m).is_ok())
+                            .is_ok(),
+                        decode_compressed_image_msg(&b, wire).is_ok(),
+                        decode_camera_info(&b, wire).is_ok(),
+                        decode_point_cloud2(&b, wire).is_ok(),
+                        decode_point_cloud(&b, wire).is_ok(),
+                        decode_tf_message(&b, wire).is_ok(),
+                        decode_header(&b, wire).is_ok(),
+                    ];
+                    for r in results {
+                        if r {
+                            ok += 1;
+                        } else {
+                            err += 1;
+                        }
+                    }
+                }
+            }
+        }
+        assert!(ok > 1000 && err > 1000, "{ok} decoded, {err} refused");
+    }
+}
