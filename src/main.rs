@@ -18,6 +18,8 @@ enum Command {
     Infer(cli::infer::InferArgs),
     Parity(cli::parity::ParityArgs),
     Bench(cli::bench::BenchArgs),
+    Eval(cli::eval::EvalArgs),
+    Sparsify(cli::sparsify::SparsifyArgs),
 }
 
 fn main() {
@@ -26,6 +28,8 @@ fn main() {
         Command::Infer(args) => cli::infer::run(args),
         Command::Parity(args) => cli::parity::run(args),
         Command::Bench(args) => cli::bench::run(args),
+        Command::Eval(args) => cli::eval::run(args),
+        Command::Sparsify(args) => cli::sparsify::run(args),
     };
     std::process::exit(status);
 }
