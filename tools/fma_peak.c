@@ -1,7 +1,7 @@
 /* FMA peak of this CPU in f32 GFLOP/s, on 1 and 2 threads (AVX-512 if available, else
  * AVX2+FMA). Each thread runs independent FMA chains long enough to hide the latency.
  *
- *   gcc -O2 -march=native -pthread tools/fma_peak.c -o /tmp/fma_peak && /tmp/fma_peak
+ *   gcc -O3 -march=native -pthread tools/fma_peak.c -o /tmp/fma_peak && /tmp/fma_peak
  */
 #include <immintrin.h>
 #include <pthread.h>

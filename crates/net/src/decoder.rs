@@ -6,7 +6,7 @@ use crate::config::{HeadActivation, ModelConfig};
 use crate::error::Result;
 use crate::ops::conv::{Conv2d, ConvTranspose};
 use crate::ops::math::{relu_inplace, sigmoid_inplace};
-use crate::ops::{upsample_planes, Planes};
+use crate::ops::{upsample_planes, Planes, SharedOut};
 use crate::trace::{Phase, Trace};
 use crate::weights::Scope;
 
@@ -100,7 +100,9 @@ pub(crate) struct Decoder {
     refine: Vec<Fusion>,
     output_conv1: Conv2d,
     output_conv2: Conv2d,
-    output_conv3: Conv2d,
+    /// `output_conv2.2`, the 1x1 conv to one channel: weight `[F_h]` and bias, fused into
+    /// `output_conv2.0`'s epilogue.
+    logits: (Vec<f32>, f32),
     head: HeadActivation,
     patch: usize,
 }
@@ -156,13 +158,11 @@ impl Decoder {
                 1,
                 true,
             )?,
-            output_conv3: conv(
-                &mut scratch,
-                "output_conv2.2",
-                [1, cfg.head_hidden, 1],
-                1,
-                true,
-            )?,
+            logits: {
+                let mut last = scratch.pp("output_conv2.2");
+                let weight = last.get("weight", &[1, cfg.head_hidden, 1, 1])?;
+                (weight, last.get("bias", &[1])?[0])
+            },
             head: cfg.head,
             patch: cfg.patch_size,
         })
@@ -221,11 +221,20 @@ impl Decoder {
         }
         let conv1 = trace.timed(Phase::Head, || self.output_conv1.forward(&path, false));
         trace.emit("head.conv1", &conv1.stage_shape(), &conv1.data);
+        let (h_in, w_in) = (hp * self.patch, wp * self.patch);
         let mut logits = trace.timed(Phase::Head, || {
-            let up = upsample_planes(&conv1, hp * self.patch, wp * self.patch);
-            let mut hidden = self.output_conv2.forward(&up, false);
-            hidden.data.par_chunks_mut(4096).for_each(relu_inplace);
-            self.output_conv3.forward(&hidden, false)
+            let up = upsample_planes(&conv1, h_in, w_in);
+            let mut logits = vec![0.0; h_in * w_in];
+            let dst = SharedOut(logits.as_mut_ptr());
+            // output_conv2.0 + ReLU + output_conv2.2 per pixel band, so the F_h-channel
+            // full-resolution map never exists.
+            self.output_conv2.forward_tiles(&up, |c0, cols, tile| {
+                // SAFETY: each band writes only its own pixels [c0, c0 + cols) of `logits`,
+                // which outlives the parallel loop.
+                let out = unsafe { std::slice::from_raw_parts_mut(dst.get().add(c0), cols) };
+                relu_weighted_sum(tile, &self.logits.0, self.logits.1, out);
+            });
+            Planes::new(1, h_in, w_in, logits)
         });
         trace.emit("head.logits", &logits.stage_shape(), &logits.data);
         trace.timed(Phase::Head, || match self.head {
@@ -240,4 +249,14 @@ impl Decoder {
 /// 1x1 projection of token features `[H_p W_p, D]` to planes `[C_k, H_p, W_p]`.
 fn project(conv: &Conv2d, feature: &[f32], hp: usize, wp: usize) -> Planes {
     Planes::new(conv.cout, hp, wp, conv.forward_tokens(feature, hp * wp))
+}
+
+crate::ops::math::multiversion! {
+    /// `out[q] = bias + sum_o w[o] max(tile[o][q], 0)` for a `[w.len(), out.len()]` tile.
+    fn relu_weighted_sum(tile: &[f32], w: &[f32], bias: f32, out: &mut [f32]) {
+        out.fill(bias);
+        for (row, &wo) in tile.chunks_exact(out.len()).zip(w) {
+            out.iter_mut().zip(row).for_each(|(o, &v)| *o += wo * v.max(0.0));
+        }
+    }
 }

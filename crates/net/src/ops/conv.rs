@@ -4,26 +4,14 @@
 
 use rayon::prelude::*;
 
-use super::gemm::{gemm_packed_raw, pack_a, pack_b, packed_a_len, packed_b_len, MatRef, NR};
+use super::gemm::{
+    gemm_packed, gemm_packed_raw, pack_a, pack_b, packed_a_len, packed_b_len, MatRef, NR,
+};
 use super::scratch::with_scratch;
-use super::{Epilogue, Linear, Planes};
+use super::{Epilogue, Linear, Planes, SharedOut};
 
 /// Output pixels per parallel band (a multiple of the micro-tile width).
 const BAND_PIXELS: usize = 8 * NR;
-
-/// Output pointer shared by the band tasks; each writes a disjoint set of columns.
-#[derive(Clone, Copy)]
-struct SharedOut(*mut f32);
-// SAFETY: used only to hand disjoint output columns to parallel tasks (see `band_gemm`).
-unsafe impl Send for SharedOut {}
-unsafe impl Sync for SharedOut {}
-
-impl SharedOut {
-    /// The pointer (a method, so closures capture the whole `Sync` wrapper).
-    fn get(self) -> *mut f32 {
-        self.0
-    }
-}
 
 /// A weight `[m, k]` packed once as the GEMM's left operand.
 pub(crate) struct PackedWeight {
@@ -146,6 +134,32 @@ impl Conv2d {
         self.weight
             .band_gemm(oh * ow, bias, out, accumulate, |c0, cols, packed| {
                 self.im2col_packed(x, relu_input, ow, c0, cols, packed)
+            });
+    }
+
+    /// The convolution of `x` band by band, without a full output: `finish(first pixel,
+    /// pixels, tile)` receives each band's `[C_out, pixels]` tile, bias included.
+    pub fn forward_tiles<F>(&self, x: &Planes, finish: F)
+    where
+        F: Fn(usize, usize, &[f32]) + Sync,
+    {
+        assert_eq!(x.c, self.cin, "conv input channels");
+        let (oh, ow) = self.out_size(x.h, x.w);
+        let n = oh * ow;
+        let (m, kk) = (self.cout, self.weight.k);
+        (0..n.div_ceil(BAND_PIXELS))
+            .into_par_iter()
+            .for_each(|band| {
+                let c0 = band * BAND_PIXELS;
+                let cols = BAND_PIXELS.min(n - c0);
+                with_scratch(packed_b_len(kk, cols), m * cols, |packed, tile| {
+                    self.im2col_packed(x, false, ow, c0, cols, packed);
+                    for (o, row) in tile.chunks_exact_mut(cols).enumerate() {
+                        row.fill(self.bias.as_ref().map_or(0.0, |b| b[o]));
+                    }
+                    gemm_packed(m, cols, kk, &self.weight.data, packed, tile, cols, true);
+                    finish(c0, cols, tile);
+                });
             });
     }
 

@@ -16,6 +16,21 @@ pub(crate) use resize::{bicubic_pos_embed, upsample_planes};
 use gemm::MatRef;
 use rayon::prelude::*;
 
+/// Output pointer shared by parallel tasks that each write a disjoint part of one buffer.
+#[derive(Clone, Copy)]
+pub(crate) struct SharedOut(pub *mut f32);
+// SAFETY: only used to hand disjoint parts of an output to parallel tasks; every user
+// states why its parts are disjoint.
+unsafe impl Send for SharedOut {}
+unsafe impl Sync for SharedOut {}
+
+impl SharedOut {
+    /// The pointer (a method, so closures capture the whole `Sync` wrapper).
+    pub fn get(self) -> *mut f32 {
+        self.0
+    }
+}
+
 /// A channel-first feature map `[c, h, w]`, row-major.
 #[derive(Clone, Debug, PartialEq)]
 pub(crate) struct Planes {
