@@ -16,6 +16,7 @@ struct Cli {
 #[derive(Subcommand)]
 enum Command {
     Infer(cli::infer::InferArgs),
+    Replay(cli::replay::ReplayArgs),
     Parity(cli::parity::ParityArgs),
     Bench(cli::bench::BenchArgs),
     Eval(cli::eval::EvalArgs),
@@ -26,6 +27,7 @@ fn main() {
     let cli = Cli::parse();
     let status = match cli.command {
         Command::Infer(args) => cli::infer::run(args),
+        Command::Replay(args) => cli::replay::run(args),
         Command::Parity(args) => cli::parity::run(args),
         Command::Bench(args) => cli::bench::run(args),
         Command::Eval(args) => cli::eval::run(args),

@@ -4,6 +4,7 @@ pub mod bench;
 pub mod eval;
 pub mod infer;
 pub mod parity;
+pub mod replay;
 pub mod sparsify;
 
 use dcomplete::EXIT_FATAL;
