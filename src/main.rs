@@ -19,6 +19,8 @@ enum Command {
     Replay(cli::replay::ReplayArgs),
     Parity(cli::parity::ParityArgs),
     Bench(cli::bench::BenchArgs),
+    Convert(cli::convert::ConvertArgs),
+    Inspect(cli::inspect::InspectArgs),
     Eval(cli::eval::EvalArgs),
     Sparsify(cli::sparsify::SparsifyArgs),
 }
@@ -30,6 +32,8 @@ fn main() {
         Command::Replay(args) => cli::replay::run(args),
         Command::Parity(args) => cli::parity::run(args),
         Command::Bench(args) => cli::bench::run(args),
+        Command::Convert(args) => cli::convert::run(args),
+        Command::Inspect(args) => cli::inspect::run(args),
         Command::Eval(args) => cli::eval::run(args),
         Command::Sparsify(args) => cli::sparsify::run(args),
     };

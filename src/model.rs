@@ -11,14 +11,24 @@ pub enum FocalReferenceArg {
     Network,
 }
 
-/// The model options shared by `infer`, `replay`, `eval` and `bench`. Every default is the
-/// checkpoint's metadata or config.json, else the paper's value.
+/// The model options shared by `infer`, `replay`, `eval` and `bench`.
 #[derive(Args, Clone, Debug, Default)]
 pub struct ModelArgs {
     /// Model weights: a safetensors file (original DAV2 layout), a PyTorch .pth, a Hugging Face
     /// folder, or an http(s) URL (downloaded once into the cache).
     #[arg(long, short = 'm', value_name = "MODEL")]
     pub model: Option<String>,
+    /// Expected SHA-256 of a downloaded model.
+    #[arg(long, value_name = "HEX")]
+    pub sha256: Option<String>,
+    #[command(flatten)]
+    pub config: ConfigArgs,
+}
+
+/// The pipeline constants a checkpoint carries, as options that win over its metadata. Every
+/// default is the checkpoint's metadata or config.json, else the paper's value.
+#[derive(Args, Clone, Debug, Default)]
+pub struct ConfigArgs {
     /// Canonical focal length f_c in pixels [metadata, else 900].
     #[arg(long, value_name = "PX")]
     pub canonical_focal: Option<f64>,
@@ -35,12 +45,9 @@ pub struct ModelArgs {
     /// [metadata, else image].
     #[arg(long, value_enum)]
     pub focal_reference: Option<FocalReferenceArg>,
-    /// Expected SHA-256 of a downloaded model.
-    #[arg(long, value_name = "HEX")]
-    pub sha256: Option<String>,
 }
 
-impl ModelArgs {
+impl ConfigArgs {
     /// The options the user typed, as the highest-priority configuration source.
     pub fn overrides(&self) -> PartialConfig {
         PartialConfig {
@@ -64,7 +71,7 @@ pub fn load_model(spec: &str, args: &ModelArgs) -> Result<(DepthModel, Vec<Strin
         ..Default::default()
     };
     let (model, _source, warnings) =
-        dcomplete_checkpoint::load_model(spec, &args.overrides(), &fetch)
+        dcomplete_checkpoint::load_model(spec, &args.config.overrides(), &fetch)
             .map_err(|e| e.to_string())?;
     Ok((model, warnings))
 }

@@ -1,8 +1,10 @@
 //! One module per subcommand: its arguments and how its results are printed.
 
 pub mod bench;
+pub mod convert;
 pub mod eval;
 pub mod infer;
+pub mod inspect;
 pub mod parity;
 pub mod replay;
 pub mod sparsify;
