@@ -223,17 +223,47 @@ impl Conv2d {
                         }
                         let line = &src[iy as usize * x.w..][..x.w];
                         let x0 = xo as isize * s + j as isize - pad;
-                        for (t, d) in dst.iter_mut().enumerate() {
-                            let ix = x0 + t as isize * s;
-                            let v = if ix >= 0 && ix < x.w as isize {
-                                line[ix as usize]
-                            } else {
-                                0.0
-                            };
-                            *d = if relu { v.max(0.0) } else { v };
-                        }
+                        copy_row(line, x0, s, relu, dst);
                     }
                 }
+            }
+        }
+    }
+}
+
+/// `dst[t] = line[x0 + t s]` (ReLU'd when `relu`), 0 where that index is outside `line`:
+/// zero edges and a contiguous copy in between for stride 1.
+fn copy_row(line: &[f32], x0: isize, s: isize, relu: bool, dst: &mut [f32]) {
+    let w = line.len() as isize;
+    // First and one-past-last t whose source index lies inside the line.
+    let lo = if x0 < 0 {
+        ((-x0 + s - 1) / s) as usize
+    } else {
+        0
+    }
+    .min(dst.len());
+    let hi = if x0 >= w {
+        0
+    } else {
+        ((w - x0 + s - 1) / s) as usize
+    }
+    .clamp(lo, dst.len());
+    dst[..lo].fill(0.0);
+    dst[hi..].fill(0.0);
+    let inner = &mut dst[lo..hi];
+    let start = (x0 + lo as isize * s) as usize;
+    match (s, relu) {
+        (1, false) => inner.copy_from_slice(&line[start..start + inner.len()]),
+        (1, true) => inner
+            .iter_mut()
+            .zip(&line[start..])
+            .for_each(|(d, &v)| *d = v.max(0.0)),
+        _ => {
+            for (d, &v) in inner
+                .iter_mut()
+                .zip(line[start..].iter().step_by(s as usize))
+            {
+                *d = if relu { v.max(0.0) } else { v };
             }
         }
     }
