@@ -6,7 +6,7 @@ use crate::config::{HeadActivation, ModelConfig};
 use crate::error::Result;
 use crate::ops::conv::{Conv2d, ConvTranspose};
 use crate::ops::math::{relu_inplace, sigmoid_inplace};
-use crate::ops::{upsample_planes, Planes, SharedOut};
+use crate::ops::{upsample_planes, Buf, Planes, SharedOut};
 use crate::trace::{Phase, Trace};
 use crate::weights::Scope;
 
@@ -80,7 +80,7 @@ impl Fusion {
             let r = rcu1.forward(skip);
             y.data
                 .par_iter_mut()
-                .zip(&r.data)
+                .zip(&r.data[..])
                 .for_each(|(a, b)| *a += b);
         }
         let y = self.rcu2.forward(&y);
@@ -171,7 +171,7 @@ impl Decoder {
     /// `depth` `[H_p P, W_p P]` (after the head activation) from the four features.
     pub fn forward(
         &self,
-        features: &[Vec<f32>; 4],
+        features: &[Buf; 4],
         hp: usize,
         wp: usize,
         trace: &mut Trace,
@@ -224,7 +224,7 @@ impl Decoder {
         let (h_in, w_in) = (hp * self.patch, wp * self.patch);
         let mut logits = trace.timed(Phase::Head, || {
             let up = upsample_planes(&conv1, h_in, w_in);
-            let mut logits = vec![0.0; h_in * w_in];
+            let mut logits = Buf::zeroed(h_in * w_in);
             let dst = SharedOut(logits.as_mut_ptr());
             // output_conv2.0 + ReLU + output_conv2.2 per pixel band, so the F_h-channel
             // full-resolution map never exists.
@@ -242,7 +242,7 @@ impl Decoder {
             HeadActivation::Relu => logits.data.par_chunks_mut(4096).for_each(relu_inplace),
         });
         trace.emit("depth", &logits.stage_shape(), &logits.data);
-        logits.data
+        logits.data.into_vec()
     }
 }
 

@@ -7,7 +7,7 @@ use crate::error::Result;
 use crate::ops::attention::attention;
 use crate::ops::conv::PatchEmbed;
 use crate::ops::norm::LayerNorm;
-use crate::ops::{bicubic_pos_embed, Epilogue, Linear};
+use crate::ops::{bicubic_pos_embed, Buf, Epilogue, Linear};
 use crate::trace::{Phase, Trace};
 use crate::weights::Scope;
 
@@ -51,10 +51,10 @@ fn linear(vb: &mut Scope, name: &str, out: usize, inp: usize) -> Result<Linear> 
 
 /// Working buffers of the blocks, allocated once per forward pass.
 struct Buffers {
-    normed: Vec<f32>,
-    qkv: Vec<f32>,
-    heads: Vec<f32>,
-    hidden: Vec<f32>,
+    normed: Buf,
+    qkv: Buf,
+    heads: Buf,
+    hidden: Buf,
 }
 
 impl Encoder {
@@ -99,11 +99,11 @@ impl Encoder {
 
     /// The four normed intermediate features `[H_p W_p, D]` of the image `x` (`[C_in, h, w]`,
     /// multiples of the patch size).
-    pub fn forward(&self, x: &[f32], h: usize, w: usize, trace: &mut Trace) -> [Vec<f32>; 4] {
+    pub fn forward(&self, x: &[f32], h: usize, w: usize, trace: &mut Trace) -> [Buf; 4] {
         let d = self.cls.len();
         let (hp, wp) = (h / self.patch.patch, w / self.patch.patch);
         let t = 1 + hp * wp;
-        let mut z = vec![0.0; t * d];
+        let mut z = Buf::zeroed(t * d);
         trace.timed(Phase::Embed, || {
             self.patch.forward(x, h, w, &mut z[d..]);
             z[..d].copy_from_slice(&self.cls);
@@ -113,19 +113,19 @@ impl Encoder {
         trace.emit("encoder.embed", &[1, t, d], &z);
         let m = self.blocks[0].fc1.out_dim();
         let mut buf = Buffers {
-            normed: vec![0.0; t * d],
-            qkv: vec![0.0; t * 3 * d],
-            heads: vec![0.0; t * d],
-            hidden: vec![0.0; t * m],
+            normed: Buf::zeroed(t * d),
+            qkv: Buf::zeroed(t * 3 * d),
+            heads: Buf::zeroed(t * d),
+            hidden: Buf::zeroed(t * m),
         };
-        let mut features: [Vec<f32>; 4] = Default::default();
+        let mut features: [Buf; 4] = Default::default();
         let mut next = 0;
         for (l, block) in self.blocks.iter().enumerate() {
             self.block(block, &mut z, &mut buf, trace);
             if next < 4 && self.layers[next] == l {
                 let feature = trace.timed(Phase::EncoderOther, || {
                     self.norm.forward(&z, &mut buf.normed);
-                    buf.normed[d..].to_vec()
+                    Buf::copy_of(&buf.normed[d..])
                 });
                 trace.emit(&format!("encoder.feature{next}"), &[1, t - 1, d], &feature);
                 features[next] = feature;

@@ -11,6 +11,7 @@ use rayon::prelude::*;
 use super::gemm::{gemm_packed, pack_a, pack_b, packed_a_len, MatRef, MR, NR};
 use super::math::exp;
 use super::scratch::with_scratch;
+use super::Buf;
 
 /// Keys per score tile (whole A panels): `KEY_BLOCK x NR` scores stay in L2.
 const KEY_BLOCK: usize = 85 * MR;
@@ -33,7 +34,7 @@ fn attention_blocked(qkv: &[f32], t: usize, d: usize, heads: usize, out: &mut [f
     // Per head and key block: K (`nk x dh`) then V^T (`dh x nk`), as packed left operands.
     let half = |k0: usize| packed_a_len(bk.min(t - k0), dh).max(packed_a_len(dh, bk.min(t - k0)));
     let head_len: usize = (0..t).step_by(bk).map(|k0| 2 * half(k0)).sum();
-    let mut packed = vec![0.0; heads * head_len];
+    let mut packed = Buf::zeroed(heads * head_len);
     packed
         .par_chunks_mut(head_len)
         .enumerate()

@@ -8,7 +8,7 @@ use super::gemm::{
     gemm_packed, gemm_packed_raw, pack_a, pack_b, packed_a_len, packed_b_len, MatRef, NR,
 };
 use super::scratch::with_scratch;
-use super::{Epilogue, Linear, Planes, SharedOut};
+use super::{Buf, Epilogue, Linear, Planes, SharedOut};
 
 /// Output pixels per parallel band (a multiple of the micro-tile width).
 const BAND_PIXELS: usize = 8 * NR;
@@ -111,7 +111,7 @@ impl Conv2d {
     /// Convolves `x`, optionally applying ReLU to the input on the fly.
     pub fn forward(&self, x: &Planes, relu_input: bool) -> Planes {
         let (oh, ow) = self.out_size(x.h, x.w);
-        let mut out = vec![0.0; self.cout * oh * ow];
+        let mut out = Buf::zeroed(self.cout * oh * ow);
         self.forward_into(x, relu_input, &mut out, false);
         Planes::new(self.cout, oh, ow, out)
     }
@@ -165,9 +165,9 @@ impl Conv2d {
 
     /// A 1x1 convolution of token-major features `[n, C_in]` (read transposed, no copy)
     /// to planes `[C_out, n]`.
-    pub fn forward_tokens(&self, tokens: &[f32], n: usize) -> Vec<f32> {
+    pub fn forward_tokens(&self, tokens: &[f32], n: usize) -> Buf {
         assert_eq!(self.k, 1, "token projection is a 1x1 convolution");
-        let mut out = vec![0.0; self.cout * n];
+        let mut out = Buf::zeroed(self.cout * n);
         self.weight.band_gemm(
             n,
             self.bias.as_deref(),
@@ -301,7 +301,7 @@ impl ConvTranspose {
         let taps = self.taps.forward(x, false);
         let hw = x.h * x.w;
         let (oh, ow) = (x.h * k, x.w * k);
-        let mut out = vec![0.0; self.bias.len() * oh * ow];
+        let mut out = Buf::zeroed(self.bias.len() * oh * ow);
         out.par_chunks_mut(oh * ow)
             .enumerate()
             .for_each(|(o, plane)| {
@@ -344,7 +344,7 @@ impl PatchEmbed {
         let p = self.patch;
         let (hp, wp) = (h / p, w / p);
         let kk = self.cin * p * p;
-        let mut patches = vec![0.0; hp * wp * kk];
+        let mut patches = Buf::zeroed(hp * wp * kk);
         patches.par_chunks_mut(kk).enumerate().for_each(|(n, row)| {
             let (r, cc) = (n / wp, n % wp);
             for c in 0..self.cin {

@@ -5,11 +5,13 @@ pub(crate) mod conv;
 pub(crate) mod gemm;
 pub(crate) mod math;
 pub(crate) mod norm;
+mod pool;
 mod resize;
 mod scratch;
 #[cfg(test)]
 pub(crate) mod testutil;
 
+pub(crate) use pool::Buf;
 pub use resize::upsample_bilinear_align_corners;
 pub(crate) use resize::{bicubic_pos_embed, upsample_planes};
 
@@ -37,12 +39,13 @@ pub(crate) struct Planes {
     pub c: usize,
     pub h: usize,
     pub w: usize,
-    pub data: Vec<f32>,
+    pub data: Buf,
 }
 
 impl Planes {
     /// Wraps `data`, which must hold `c * h * w` values.
-    pub fn new(c: usize, h: usize, w: usize, data: Vec<f32>) -> Planes {
+    pub fn new(c: usize, h: usize, w: usize, data: impl Into<Buf>) -> Planes {
+        let data = data.into();
         assert_eq!(data.len(), c * h * w, "planes size");
         Planes { c, h, w, data }
     }
