@@ -131,10 +131,14 @@ fn main() {
         // The crate's kernel as the network uses it: B packed once (weights), A packed per call.
         let mut pb = vec![0.0; packed_b_len(k, n)];
         pack_b(MatRef::rows(&b, n), k, n, &mut pb);
-        let mut pa = vec![0.0; packed_a_len(m, k)];
+        // Row blocks of 192 as `Linear` runs them (A block packed, then multiplied).
+        let mut pa = vec![0.0; packed_a_len(192, k)];
         let ours = time(flops, || {
-            pack_a(MatRef::rows(&a, k), m, k, &mut pa);
-            gemm_packed(m, n, k, &pa, &pb, &mut c, n, false)
+            for r0 in (0..m).step_by(192) {
+                let rows = 192.min(m - r0);
+                pack_a(MatRef::rows(&a[r0 * k..], k), rows, k, &mut pa);
+                gemm_packed(rows, n, k, &pa, &pb, &mut c[r0 * n..], n, false);
+            }
         });
         let pct = |v: f64| 100.0 * v / peak;
         println!(

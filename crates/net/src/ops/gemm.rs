@@ -15,9 +15,9 @@ pub(crate) const NR: usize = 64;
 /// Depth of one pass over a tile: a `KC x NR` B panel (32 KB) stays in L1 while the A
 /// panels of a row block stream past it.
 const KC: usize = 128;
-/// A panels per row block: the block's `KC x 96` slice of A (48 KB) stays in L2 while
+/// A panels per row block: the block's `KC x 48` slice of A (24 KB) stays in L2 while
 /// every B panel passes over it.
-const MC_PANELS: usize = 16;
+const MC_PANELS: usize = 8;
 
 /// A read-only strided matrix view: element `(r, c)` is `data[r * rs + c * cs]`.
 #[derive(Clone, Copy)]
