@@ -77,6 +77,25 @@ use dcomplete_net::bench_support::{
 
 fn main() {
     let peak = fma_peak();
+    // The kernel alone on operands packed beforehand and resident in cache.
+    for &(m, n, k) in &[
+        (6usize, 64usize, 128usize),
+        (6, 64, 512),
+        (48, 64, 512),
+        (48, 512, 128),
+    ] {
+        let a: Vec<f32> = (0..m * k).map(|i| (i % 7) as f32 * 0.1).collect();
+        let b: Vec<f32> = (0..k * n).map(|i| (i % 5) as f32 * 0.1).collect();
+        let mut pa = vec![0.0; packed_a_len(m, k)];
+        let mut pb = vec![0.0; packed_b_len(k, n)];
+        pack_a(MatRef::rows(&a, k), m, k, &mut pa);
+        pack_b(MatRef::rows(&b, n), k, n, &mut pb);
+        let mut c = vec![0.0f32; m * n];
+        let g = time(2.0 * (m * n * k) as f64, || {
+            gemm_packed(m, n, k, &pa, &pb, &mut c, n, false)
+        });
+        println!("prepacked {m}x{n}x{k}: {g:.1} ({:.0}%)", 100.0 * g / peak);
+    }
     println!("FMA peak {peak:.1} GFLOP/s per CPU second (1 thread)");
     println!(
         "{:<28} {:>16} {:>16} {:>16}",

@@ -79,14 +79,18 @@ pub fn pack_a(a: MatRef, m: usize, k: usize, out: &mut [f32]) {
             let r0 = panel * MR;
             let rows = MR.min(m - r0);
             if a.cs == 1 {
-                // Row-major source: each row is a contiguous run, written with stride MR.
-                for r in 0..MR {
-                    let lane = dst.iter_mut().skip(r).step_by(MR);
+                // Row-major source: interleave MR contiguous row runs (missing rows are 0).
+                let zeros = [0.0f32; KC];
+                let src: [&[f32]; MR] = std::array::from_fn(|r| {
                     if r < rows {
-                        let src = &a.data[(r0 + r) * a.rs + p0..][..kc];
-                        lane.zip(src).for_each(|(d, &v)| *d = v);
+                        &a.data[(r0 + r) * a.rs + p0..][..kc]
                     } else {
-                        lane.for_each(|d| *d = 0.0);
+                        &zeros[..kc]
+                    }
+                });
+                for (p, step) in dst.chunks_exact_mut(MR).enumerate() {
+                    for (v, row) in step.iter_mut().zip(&src) {
+                        *v = row[p];
                     }
                 }
             } else {
@@ -275,7 +279,25 @@ unsafe fn kernel_avx512(
     use std::arch::x86_64::*;
     debug_assert!(a.len() >= kc * MR && b.len() >= kc * NR);
     let (a, b) = (a.as_ptr(), b.as_ptr());
+    let masks: [__mmask16; 4] = std::array::from_fn(|q| {
+        let valid = nr.saturating_sub(q * 16).min(16);
+        ((1u32 << valid) - 1) as __mmask16
+    });
+    // Masked-off lanes and rows past `mr` are neither read nor written, so addresses may
+    // lie past the tile; wrapping arithmetic keeps forming them well-defined.
+    let at = |r: usize, q: usize| c.wrapping_add(r * ldc + q * 16);
+    // Start from C when accumulating: its loads overlap the first FMAs instead of
+    // trailing them.
     let mut acc = [[_mm512_setzero_ps(); 4]; MR];
+    if add {
+        for (r, row) in acc.iter_mut().enumerate() {
+            if r < mr {
+                for (q, v) in row.iter_mut().enumerate() {
+                    *v = _mm512_maskz_loadu_ps(masks[q], at(r, q));
+                }
+            }
+        }
+    }
     for p in 0..kc {
         let bp = b.add(p * NR);
         let bv = [
@@ -292,24 +314,12 @@ unsafe fn kernel_avx512(
             }
         }
     }
-    let masks: [__mmask16; 4] = std::array::from_fn(|q| {
-        let valid = nr.saturating_sub(q * 16).min(16);
-        ((1u32 << valid) - 1) as __mmask16
-    });
     for (r, row) in acc.iter().enumerate() {
         if r >= mr {
             break;
         }
         for (q, &v) in row.iter().enumerate() {
-            // Masked-off lanes are neither read nor written, so the address may lie past
-            // the row; wrapping arithmetic keeps forming it well-defined.
-            let dst = c.wrapping_add(r * ldc + q * 16);
-            let v = if add {
-                _mm512_add_ps(v, _mm512_maskz_loadu_ps(masks[q], dst))
-            } else {
-                v
-            };
-            _mm512_mask_storeu_ps(dst, masks[q], v);
+            _mm512_mask_storeu_ps(at(r, q), masks[q], v);
         }
     }
 }
