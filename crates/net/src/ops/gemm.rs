@@ -93,6 +93,12 @@ pub fn pack_a(a: MatRef, m: usize, k: usize, out: &mut [f32]) {
                         *v = row[p];
                     }
                 }
+            } else if a.rs == 1 {
+                // Column-major source: the panel's rows of one column are contiguous.
+                for (p, step) in dst.chunks_exact_mut(MR).enumerate() {
+                    step[..rows].copy_from_slice(&a.data[r0 + (p0 + p) * a.cs..][..rows]);
+                    step[rows..].fill(0.0);
+                }
             } else {
                 for (p, step) in dst.chunks_exact_mut(MR).enumerate() {
                     for (r, v) in step.iter_mut().enumerate() {
@@ -376,6 +382,36 @@ mod tests {
             let bt = random(n * k, 2);
             let b = MatRef::transposed(&bt, k);
             let expected = naive(m, n, k, MatRef::rows(&a, k), b);
+            // A column-major and fully strided copy of A pack to the same panels.
+            let at: Vec<f32> = (0..k * m).map(|i| a[(i % m) * k + i / m]).collect();
+            let strided: Vec<f32> = (0..2 * m * k)
+                .map(|i| if i % 2 == 0 { a[i / 2] } else { f32::NAN })
+                .collect();
+            let mut p1 = vec![0.0; packed_a_len(m, k)];
+            let mut p2 = p1.clone();
+            let mut p3 = p1.clone();
+            pack_a(MatRef::rows(&a, k), m, k, &mut p1);
+            pack_a(
+                MatRef {
+                    data: &at,
+                    rs: 1,
+                    cs: m,
+                },
+                m,
+                k,
+                &mut p2,
+            );
+            pack_a(
+                MatRef {
+                    data: &strided,
+                    rs: 2 * k,
+                    cs: 2,
+                },
+                m,
+                k,
+                &mut p3,
+            );
+            assert!(p1 == p2 && p1 == p3, "pack_a layouts agree");
             let mut c = vec![0.0; m * n];
             run(None, m, n, k, MatRef::rows(&a, k), b, &mut c, n, false);
             assert_close(&c, &expected, 1e-5, &format!("gemm {m}x{n}x{k}"));
