@@ -73,7 +73,7 @@ def main():
         for (row, col), vals in acc.items():
             ch[row * 14:(row + 1) * 14, col * 14:(col + 1) * 14] = np.float32(sum(vals) / len(vals))
         inp = torch.from_numpy(np.concatenate([x, ch[None]], 0)[None].copy()).double()
-        with torch.no_grad(), mt.contextlib.contextmanager(mt.float64_resampling)():
+        with torch.no_grad(), mt.float64_resampling():
             p = model(inp)[:, None]
             p = F.interpolate(p, (h, w), mode="bilinear", align_corners=True)[0, 0].numpy()
         depth = np.where(p > 0, np.clip(d_min * f / (f_c * np.where(p > 0, p, 1)), d_min, d_max), d_max)
