@@ -37,11 +37,11 @@ impl Rcu {
         })
     }
 
-    fn forward(&self, y: &Planes) -> Planes {
-        let inner = self.conv1.forward(y, true);
-        let mut out = y.clone();
-        self.conv2.forward_into(&inner, true, &mut out.data, true);
-        out
+    /// Consumes `y`: the residual is accumulated onto it in place.
+    fn forward(&self, mut y: Planes) -> Planes {
+        let inner = self.conv1.forward(&y, true);
+        self.conv2.forward_into(&inner, true, &mut y.data, true);
+        y
     }
 }
 
@@ -73,19 +73,24 @@ impl Fusion {
         })
     }
 
-    /// `out_conv(Up(RCU2(x + RCU1(skip)), out_h, out_w))`.
-    fn forward(&self, x: &Planes, skip: Option<&Planes>, out_h: usize, out_w: usize) -> Planes {
-        let mut y = x.clone();
-        if let (Some(rcu1), Some(skip)) = (&self.rcu1, skip) {
-            let r = rcu1.forward(skip);
-            y.data
-                .par_iter_mut()
-                .zip(&r.data[..])
-                .for_each(|(a, b)| *a += b);
-        }
-        let y = self.rcu2.forward(&y);
-        let up = upsample_planes(&y, out_h, out_w);
-        self.out_conv.forward(&up, false)
+    /// `out_conv(Up(RCU2(x + RCU1(skip)), out_h, out_w))`, consuming its inputs, computed
+    /// as `Up(out_conv(..))`: a 1x1 convolution commutes with bilinear resizing (whose
+    /// weights sum to 1), so it runs on the 4x smaller map; the float32 error of the stages
+    /// stays the same on the fixtures.
+    fn forward(&self, x: Planes, skip: Option<Planes>, out_h: usize, out_w: usize) -> Planes {
+        let y = match (&self.rcu1, skip) {
+            (Some(rcu1), Some(skip)) => {
+                let mut y = rcu1.forward(skip);
+                y.data
+                    .par_iter_mut()
+                    .zip(&x.data[..])
+                    .for_each(|(a, b)| *a += b);
+                y
+            }
+            _ => x,
+        };
+        let y = self.rcu2.forward(y);
+        upsample_planes(&self.out_conv.forward(&y, false), out_h, out_w)
     }
 }
 
@@ -203,19 +208,19 @@ impl Decoder {
             trace.emit(&format!("dpt.layer_rn{k}"), &r.stage_shape(), &r.data);
             rn.push(r);
         }
-        let mut path = trace.timed(Phase::Fusion, || {
-            self.refine[3].forward(&rn[3], None, rn[2].h, rn[2].w)
-        });
-        trace.emit("dpt.path4", &path.stage_shape(), &path.data);
-        for j in (1..=3).rev() {
-            let skip = &rn[j - 1];
+        let sizes: Vec<(usize, usize)> = rn.iter().map(|r| (r.h, r.w)).collect();
+        let mut path = rn.pop().expect("four layer_rn maps");
+        // refinenet4 fuses R_3 alone; refinenet j < 4 fuses path_{j+1} with R_{j-1}, each
+        // resized to the next map's size (refinenet1: twice R_0's).
+        for j in (1..=4).rev() {
+            let skip = if j < 4 { rn.pop() } else { None };
             let (h, w) = if j > 1 {
-                (rn[j - 2].h, rn[j - 2].w)
+                sizes[j - 2]
             } else {
-                (2 * skip.h, 2 * skip.w)
+                (2 * sizes[0].0, 2 * sizes[0].1)
             };
             path = trace.timed(Phase::Fusion, || {
-                self.refine[j - 1].forward(&path, Some(skip), h, w)
+                self.refine[j - 1].forward(path, skip, h, w)
             });
             trace.emit(&format!("dpt.path{j}"), &path.stage_shape(), &path.data);
         }

@@ -292,18 +292,7 @@ unsafe fn kernel_avx512(
     // Masked-off lanes and rows past `mr` are neither read nor written, so addresses may
     // lie past the tile; wrapping arithmetic keeps forming them well-defined.
     let at = |r: usize, q: usize| c.wrapping_add(r * ldc + q * 16);
-    // Start from C when accumulating: its loads overlap the first FMAs instead of
-    // trailing them.
     let mut acc = [[_mm512_setzero_ps(); 4]; MR];
-    if add {
-        for (r, row) in acc.iter_mut().enumerate() {
-            if r < mr {
-                for (q, v) in row.iter_mut().enumerate() {
-                    *v = _mm512_maskz_loadu_ps(masks[q], at(r, q));
-                }
-            }
-        }
-    }
     for p in 0..kc {
         let bp = b.add(p * NR);
         let bv = [
@@ -325,6 +314,13 @@ unsafe fn kernel_avx512(
             break;
         }
         for (q, &v) in row.iter().enumerate() {
+            // The block's products are summed on their own and then added to C: blocked
+            // summation, more accurate than accumulating onto C (bias, residual) directly.
+            let v = if add {
+                _mm512_add_ps(v, _mm512_maskz_loadu_ps(masks[q], at(r, q)))
+            } else {
+                v
+            };
             _mm512_mask_storeu_ps(at(r, q), masks[q], v);
         }
     }
