@@ -399,3 +399,17 @@ fn parity_rejects_unknown_stages_and_wrong_shapes() {
     );
     assert_eq!(json["stages"][0].as_object().unwrap().len(), 5);
 }
+
+#[test]
+fn extreme_input_sizes_run_without_panicking() {
+    let (model, _) = DepthModel::from_weights(tiny_weights(), &[tiny_config()]).unwrap();
+    for (h, w) in [(14, 14), (14, 140), (126, 14)] {
+        let x = Tensor::new(vec![1, 4, h, w], vec![0.25; 4 * h * w]).unwrap();
+        let depth = model.forward(&x).unwrap();
+        assert_eq!(depth.shape(), &[1, 1, h, w]);
+        assert!(depth
+            .data()
+            .iter()
+            .all(|v| v.is_finite() && (0.0..=1.0).contains(v)));
+    }
+}
