@@ -7,6 +7,7 @@
 pub mod bench;
 pub mod console;
 pub mod dataset;
+pub mod eval;
 pub mod frame;
 pub mod infer;
 pub mod model;
@@ -14,6 +15,7 @@ pub mod outputs;
 pub mod points;
 pub mod record;
 pub mod signals;
+pub mod sparsify;
 
 /// Every frame succeeded.
 pub const EXIT_OK: i32 = 0;
