@@ -304,6 +304,11 @@ fn evaluate_frame(
             return;
         }
     };
+    if let Some(path) = &frame.gt {
+        for warning in &gt.warnings {
+            console.warn(&path.display().to_string(), warning);
+        }
+    }
     tally.evaluated += 1;
     let image_name = frame.image.display().to_string();
     let inputs = if runners.iter().any(|r| r.spec.needs_inputs()) {
