@@ -15,7 +15,7 @@ use crate::console::Console;
 use crate::dataset::{folder_name, is_dataset, open_dataset, stem_of, IntrinsicsSource};
 use crate::frame::{ms_since, FramePipeline};
 use crate::outputs::{write_frame, OutputOptions};
-use crate::record::{read_ok_lines, FrameKey, FrameRecord, FramesLog, PhaseRecord};
+use crate::record::{read_ok_lines, FrameKey, FrameRecord, FramesLog};
 use crate::signals;
 use crate::{EXIT_FATAL, EXIT_FRAME_FAILED, EXIT_OK};
 
@@ -181,25 +181,38 @@ impl Summary {
         self.points_dropped += record.points_dropped.unwrap_or(0);
     }
 
-    /// `<n> frames (<k> failed[, <s> skipped]), <u> points used, <d> dropped, mean latency <x> ms[ (interrupted)]`.
-    pub fn line(&self, interrupted: bool) -> String {
-        let mean = if self.ok_frames > 0 {
+    /// Mean `latency_ms` over the successful frames (0 without one).
+    pub fn mean_latency_ms(&self) -> f64 {
+        if self.ok_frames > 0 {
             self.latency_sum / self.ok_frames as f64
         } else {
             0.0
-        };
+        }
+    }
+
+    /// `<n> frames (<k> failed[, <s> skipped])`, the head of every summary line.
+    pub fn frames_part(&self) -> String {
         let skipped = if self.skipped > 0 {
             format!(", {} skipped", self.skipped)
         } else {
             String::new()
         };
+        format!(
+            "{} frames ({} failed{skipped})",
+            self.frames + self.skipped,
+            self.failed
+        )
+    }
+
+    /// `<n> frames (<k> failed[, <s> skipped]), <u> points used, <d> dropped, mean latency <x> ms[ (interrupted)]`.
+    pub fn line(&self, interrupted: bool) -> String {
         let tail = if interrupted { " (interrupted)" } else { "" };
         format!(
-            "{} frames ({} failed{skipped}), {} points used, {} dropped, mean latency {mean:.1} ms{tail}",
-            self.frames + self.skipped,
-            self.failed,
+            "{}, {} points used, {} dropped, mean latency {:.1} ms{tail}",
+            self.frames_part(),
             self.points_used,
-            self.points_dropped
+            self.points_dropped,
+            self.mean_latency_ms()
         )
     }
 
@@ -235,7 +248,7 @@ pub fn run(model: &DepthModel, options: &InferOptions) -> i32 {
         BTreeMap::new()
     };
     let pipeline = FramePipeline::new(model);
-    let mut log = FramesLog::new(&options.out, jobs.len());
+    let mut log = FramesLog::new(&options.out);
     let mut summary = Summary::default();
     let mut saturated = 0;
     let mut interrupted = false;
@@ -283,7 +296,7 @@ pub fn run(model: &DepthModel, options: &InferOptions) -> i32 {
 
 /// For `--skip-existing`: removes stale temporaries and returns the ok lines of the old
 /// frames.jsonl keyed by (dataset, stem).
-fn resume_state(
+pub fn resume_state(
     out: &Path,
     subdirs: &[String],
     outputs: &OutputOptions,
@@ -303,7 +316,7 @@ fn resume_state(
 }
 
 /// True when every file this run would write for `stem` exists under its final name.
-fn all_outputs_exist(dir: &Path, stem: &str, outputs: &OutputOptions) -> bool {
+pub fn all_outputs_exist(dir: &Path, stem: &str, outputs: &OutputOptions) -> bool {
     outputs
         .files_for(stem)
         .iter()
@@ -349,21 +362,7 @@ fn process(
         let prediction = pipeline
             .predict(&image, &intrinsics, &points)
             .map_err(|e| format!("{image_name}: {e}"))?;
-        record.input_width = Some(prediction.input_width);
-        record.input_height = Some(prediction.input_height);
-        record.focal = Some(prediction.focal);
-        record.points_used = Some(prediction.points.len());
-        record.points_dropped = Some(prediction.points_read - prediction.points.len());
-        record.drop_reasons = Some(prediction.drops);
-        record.patches = Some(prediction.patches);
-        record.warnings = prediction.warnings.clone();
-        record.latency_phases_ms = PhaseRecord {
-            read: record.latency_phases_ms.read,
-            preprocess: Some(prediction.phases.preprocess),
-            network: Some(prediction.phases.network),
-            postprocess: Some(prediction.phases.postprocess),
-            write: None,
-        };
+        record.set_prediction(&prediction);
 
         let write_start = Instant::now();
         let dir = options.out.join(&job.subdir);

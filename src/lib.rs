@@ -14,6 +14,7 @@ pub mod model;
 pub mod outputs;
 pub mod points;
 pub mod record;
+pub mod replay;
 pub mod signals;
 pub mod sparsify;
 

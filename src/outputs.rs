@@ -164,9 +164,40 @@ pub fn write_frame(
     prediction: &Prediction,
     rgb8: &[u8],
 ) -> Result<WrittenFiles, String> {
+    write_frame_with(out, stem, options, prediction, rgb8, &[])
+}
+
+/// A file of a frame besides the depth outputs (replay's `--save-points` CSV), written and
+/// renamed together with them.
+pub struct ExtraFile {
+    /// The frames.jsonl `outputs` key.
+    pub key: &'static str,
+    /// Path relative to OUT.
+    pub relative: String,
+    /// The whole file.
+    pub bytes: Vec<u8>,
+}
+
+/// [`write_frame`] plus `extra` files, all renamed into place together.
+pub fn write_frame_with(
+    out: &Path,
+    stem: &str,
+    options: &OutputOptions,
+    prediction: &Prediction,
+    rgb8: &[u8],
+    extra: &[ExtraFile],
+) -> Result<WrittenFiles, String> {
     let (w, h, map) = (prediction.width, prediction.height, &prediction.map);
     let mut staged = StagedFiles::new();
     let mut written = WrittenFiles::default();
+    for file in extra {
+        staged
+            .stage(&out.join(&file.relative), &file.bytes)
+            .map_err(|e| e.to_string())?;
+        written
+            .outputs
+            .insert(file.key.to_string(), file.relative.clone());
+    }
     for (kind, relative) in options.files_for(stem) {
         let bytes = match kind {
             OutputFile::Depth(DepthFormat::Exr) => {

@@ -1,4 +1,4 @@
-//! frames.jsonl (io.md 1.7, pipeline.md 5.5): one JSON object per frame, kept in input
+//! frames.jsonl (io.md 1.7, pipeline.md 5.5): one JSON object per frame, kept in output
 //! order and rewritten atomically at most once per second and at the end.
 
 use std::collections::BTreeMap;
@@ -8,6 +8,7 @@ use std::time::{Duration, Instant};
 use serde::Serialize;
 use serde_json::{Map, Value};
 
+use crate::frame::Prediction;
 use crate::points::DropCounts;
 
 /// Per-phase wall times; a phase that did not run is null.
@@ -111,34 +112,49 @@ impl FrameRecord {
         self.depth_max = Some(f64::from(valid[n - 1]));
     }
 
+    /// Sets the keys computed by the frame pipeline (sizes, focal, points, drops, patches,
+    /// warnings and the preprocess / network / postprocess times).
+    pub fn set_prediction(&mut self, prediction: &Prediction) {
+        self.input_width = Some(prediction.input_width);
+        self.input_height = Some(prediction.input_height);
+        self.focal = Some(prediction.focal);
+        self.points_used = Some(prediction.points.len());
+        self.points_dropped = Some(prediction.points_read - prediction.points.len());
+        self.drop_reasons = Some(prediction.drops);
+        self.patches = Some(prediction.patches);
+        self.warnings.extend(prediction.warnings.iter().cloned());
+        self.latency_phases_ms.preprocess = Some(prediction.phases.preprocess);
+        self.latency_phases_ms.network = Some(prediction.phases.network);
+        self.latency_phases_ms.postprocess = Some(prediction.phases.postprocess);
+    }
+
     /// The record as one JSON line (without the line end).
     pub fn to_line(&self) -> String {
         serde_json::to_string(self).unwrap_or_else(|e| format!("{{\"error\":\"{e}\"}}"))
     }
 }
 
-/// The lines of frames.jsonl, one slot per frame of the run in output order.
-pub struct FramesLog {
+/// The lines of frames.jsonl, kept sorted by a per-frame key (infer: the input index;
+/// replay: stamp, then log time).
+pub struct FramesLog<K = usize> {
     path: PathBuf,
-    lines: Vec<Option<String>>,
+    lines: BTreeMap<K, String>,
     last_write: Option<Instant>,
 }
 
-impl FramesLog {
-    /// A log for `frames` frames at `OUT/frames.jsonl`.
-    pub fn new(out: &Path, frames: usize) -> FramesLog {
+impl<K: Ord> FramesLog<K> {
+    /// An empty log at `OUT/frames.jsonl`.
+    pub fn new(out: &Path) -> FramesLog<K> {
         FramesLog {
             path: out.join("frames.jsonl"),
-            lines: vec![None; frames],
+            lines: BTreeMap::new(),
             last_write: None,
         }
     }
 
-    /// Sets the line of frame `index`.
-    pub fn set(&mut self, index: usize, line: String) {
-        if let Some(slot) = self.lines.get_mut(index) {
-            *slot = Some(line);
-        }
+    /// Sets the line of the frame with `key`.
+    pub fn set(&mut self, key: K, line: String) {
+        self.lines.insert(key, line);
     }
 
     /// Rewrites the file if the last rewrite is more than a second old.
@@ -149,10 +165,10 @@ impl FramesLog {
         }
     }
 
-    /// Rewrites the file atomically with every line set so far.
+    /// Rewrites the file atomically with every line set so far, in key order.
     pub fn flush(&mut self) -> Result<(), String> {
         let mut text = String::new();
-        for line in self.lines.iter().flatten() {
+        for line in self.lines.values() {
             text.push_str(line);
             text.push('\n');
         }

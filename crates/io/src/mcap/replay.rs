@@ -401,6 +401,14 @@ impl McapReplay {
         self.log.messages_of(self.image.typed.channel_id).count()
     }
 
+    /// Log times (ns) of the image messages, in the order [`frames`](Self::frames) yields
+    /// them: names a frame whose message failed to decode.
+    pub fn image_log_times(&self) -> impl Iterator<Item = i64> + '_ {
+        self.log
+            .messages_of(self.image.typed.channel_id)
+            .map(|m| m.log_time as i64)
+    }
+
     /// First and last message log time (summary statistics, else the messages read), ns.
     pub fn time_span(&self) -> (i64, i64) {
         let (a, b) = self.log.stats_span.unwrap_or_else(|| {
