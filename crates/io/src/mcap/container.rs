@@ -106,7 +106,25 @@ fn message_header(body: &[u8]) -> Option<(u16, u64, u64)> {
 
 /// Decompresses a chunk's records; the output grows with the real data, so a huge claimed
 /// size allocates nothing up front.
+/// Largest decompressed chunk accepted. Writers use chunks of a few MiB; a chunk that claims
+/// more is refused before decompression, so a few KB of zstd cannot demand gigabytes.
+const MAX_CHUNK_SIZE: u64 = 512 << 20;
+
+/// Largest decompressed-to-compressed ratio accepted above 16 MiB (zstd on sensor data stays
+/// well below 100:1; a stream of zeros reaches 30000:1).
+const MAX_CHUNK_RATIO: u64 = 1000;
+
 fn decompress(compression: &str, data: &[u8], size: u64) -> Result<Vec<u8>, String> {
+    let ratio_limit = (data.len() as u64)
+        .saturating_mul(MAX_CHUNK_RATIO)
+        .max(16 << 20);
+    if !compression.is_empty() && (size > MAX_CHUNK_SIZE || size > ratio_limit) {
+        return Err(format!(
+            "uncompressed_size {size} of a {}-byte chunk exceeds the limit ({} bytes, or {MAX_CHUNK_RATIO}x the compressed size above 16 MiB)",
+            data.len(),
+            MAX_CHUNK_SIZE
+        ));
+    }
     let mut out = Vec::new();
     let read = match compression {
         "" => {
@@ -499,6 +517,12 @@ mod tests {
         assert_eq!(decompress("zstd", &z, 17).unwrap(), b"hello hello hello");
         // a claimed size far beyond the data fails without allocating it
         assert!(decompress("zstd", &z, u64::MAX).is_err());
+        // a real bomb: 64 MiB of zeros in a few KB is refused by its claimed size alone
+        let bomb = zstd::bulk::compress(&vec![0u8; 64 << 20], 19).unwrap();
+        let start = std::time::Instant::now();
+        let e = decompress("zstd", &bomb, 64 << 20).unwrap_err();
+        assert!(e.contains("exceeds the limit"), "{e}");
+        assert!(start.elapsed() < std::time::Duration::from_millis(50));
         assert!(decompress("zstd", b"garbage", 10).is_err());
         assert!(decompress("lz4", b"garbage", 10).is_err());
     }
