@@ -57,22 +57,37 @@ pub struct Dataset {
 
 /// Image extensions of rgb/ (case-insensitive).
 const IMAGE_EXTENSIONS: [&str; 3] = ["png", "jpg", "jpeg"];
-/// Ground-truth extensions of gt/ (case-insensitive).
-const GT_EXTENSIONS: [&str; 3] = ["exr", "png", "npy"];
+/// Depth file extensions of gt/ and of `--pred` folders (case-insensitive).
+pub const DEPTH_EXTENSIONS: [&str; 3] = ["exr", "png", "npy"];
 
 /// True when `dir` is a dataset (it has rgb/).
 pub fn is_dataset(dir: &Path) -> bool {
     dir.join("rgb").is_dir()
 }
 
-/// Opens a dataset; `explicit` is `--intrinsics`, which wins over the dataset's files.
-/// Errors are fatal (no rgb/, invalid dataset-wide intrinsics).
-pub fn open_dataset(dir: &Path, explicit: Option<Arc<Intrinsics>>) -> Result<Dataset, String> {
+/// Which cameras a command uses.
+#[derive(Clone, Debug)]
+pub enum Cameras {
+    /// `--intrinsics`: wins over the dataset's files.
+    Explicit(Arc<Intrinsics>),
+    /// The dataset's intrinsics.json and intrinsics/<stem>.json.
+    FromDataset,
+    /// No camera is needed (`sparsify`): intrinsics files are not read.
+    Unused,
+}
+
+/// Opens a dataset. Errors are fatal (no rgb/, invalid dataset-wide intrinsics).
+pub fn open_dataset(dir: &Path, cameras: Cameras) -> Result<Dataset, String> {
     if !is_dataset(dir) {
         return Err(format!("{}: not a dataset (no rgb/ folder)", dir.display()));
     }
+    let explicit = match &cameras {
+        Cameras::Explicit(k) => Some(k.clone()),
+        Cameras::FromDataset | Cameras::Unused => None,
+    };
     let dataset_wide = dir.join("intrinsics.json");
-    let dataset_wide = if explicit.is_none() && dataset_wide.exists() {
+    let from_dataset = matches!(cameras, Cameras::FromDataset);
+    let dataset_wide = if from_dataset && dataset_wide.exists() {
         let k = read_intrinsics(&dataset_wide).map_err(|e| format!("run-wide intrinsics: {e}"))?;
         Some(Arc::new(k))
     } else {
@@ -80,7 +95,7 @@ pub fn open_dataset(dir: &Path, explicit: Option<Arc<Intrinsics>>) -> Result<Dat
     };
     let images = files_by_stem(&dir.join("rgb"), &IMAGE_EXTENSIONS)?;
     let gts = if dir.join("gt").is_dir() {
-        files_by_stem(&dir.join("gt"), &GT_EXTENSIONS)?
+        files_by_stem(&dir.join("gt"), &DEPTH_EXTENSIONS)?
     } else {
         BTreeMap::new()
     };
@@ -89,7 +104,7 @@ pub fn open_dataset(dir: &Path, explicit: Option<Arc<Intrinsics>>) -> Result<Dat
         let per_frame = dir.join("intrinsics").join(format!("{stem}.json"));
         let intrinsics = match (&explicit, &dataset_wide) {
             (Some(k), _) => IntrinsicsSource::Shared(k.clone()),
-            _ if per_frame.is_file() => IntrinsicsSource::PerFrame(per_frame),
+            _ if from_dataset && per_frame.is_file() => IntrinsicsSource::PerFrame(per_frame),
             (None, Some(k)) => IntrinsicsSource::Shared(k.clone()),
             (None, None) => IntrinsicsSource::Missing,
         };
@@ -119,7 +134,7 @@ fn ambiguous(paths: &[PathBuf]) -> String {
 
 /// Files of `dir` with one of `extensions`, names starting with `.` ignored, grouped by stem
 /// (sorted by the UTF-8 bytes of the stem).
-fn files_by_stem(
+pub fn files_by_stem(
     dir: &Path,
     extensions: &[&str],
 ) -> Result<BTreeMap<String, Vec<PathBuf>>, String> {

@@ -21,7 +21,7 @@ use dcomplete_net::DepthModel;
 use dcomplete_sparse::SparsePoint;
 
 use crate::console::Console;
-use crate::dataset::{is_dataset, open_dataset, Dataset, DatasetFrame};
+use crate::dataset::{is_dataset, open_dataset, Cameras, Dataset, DatasetFrame};
 use crate::frame::FramePipeline;
 use crate::infer::prepare_out;
 use crate::points::select_points;
@@ -259,8 +259,8 @@ fn open_datasets(dirs: &[PathBuf]) -> Result<Vec<Dataset>, Fatal> {
                 dir.display()
             )));
         }
-        let dataset =
-            open_dataset(dir, None).map_err(|e| Fatal(format!("{}: {e}", dir.display())))?;
+        let dataset = open_dataset(dir, Cameras::FromDataset)
+            .map_err(|e| Fatal(format!("{}: {e}", dir.display())))?;
         if let Some(other) = datasets
             .iter()
             .find(|d| d.folder_name == dataset.folder_name)
@@ -566,14 +566,14 @@ impl<'m> Runner<'m> {
         }
         let mut files: BTreeMap<String, Vec<PathBuf>> = BTreeMap::new();
         for folder in folders.iter().filter(|f| f.is_dir()) {
-            match prediction_files(folder) {
+            match crate::dataset::files_by_stem(folder, &crate::dataset::DEPTH_EXTENSIONS) {
                 Ok(found) => {
                     for (stem, paths) in found {
                         // DIR/<folder>/ comes first and wins over DIR itself.
                         files.entry(stem).or_insert(paths);
                     }
                 }
-                Err(e) => console.warn(&folder.display().to_string(), &e),
+                Err(e) => console.eprint(&format!("warning: {e}")),
             }
         }
         PredIndex {
@@ -631,36 +631,6 @@ impl PredIndex {
             ),
         }
     }
-}
-
-/// Prediction extensions (case-insensitive), as for GT (6.3).
-const PREDICTION_EXTENSIONS: [&str; 3] = ["exr", "png", "npy"];
-
-/// The files of `dir` with a prediction extension, names starting with `.` ignored, by stem.
-fn prediction_files(dir: &Path) -> Result<BTreeMap<String, Vec<PathBuf>>, String> {
-    let entries = std::fs::read_dir(dir).map_err(|e| format!("cannot list: {e}"))?;
-    let mut by_stem: BTreeMap<String, Vec<PathBuf>> = BTreeMap::new();
-    for path in entries.flatten().map(|e| e.path()) {
-        let hidden = path
-            .file_name()
-            .is_some_and(|n| n.to_string_lossy().starts_with('.'));
-        let extension = path
-            .extension()
-            .map(|e| e.to_string_lossy().to_ascii_lowercase());
-        if !hidden
-            && path.is_file()
-            && extension.is_some_and(|e| PREDICTION_EXTENSIONS.contains(&e.as_str()))
-        {
-            by_stem
-                .entry(crate::dataset::stem_of(&path))
-                .or_default()
-                .push(path);
-        }
-    }
-    for paths in by_stem.values_mut() {
-        paths.sort();
-    }
-    Ok(by_stem)
 }
 
 /// Counts for the summary line and the per-method latencies.

@@ -12,7 +12,7 @@ use dcomplete_io::points::{read_points_csv, PointsFormat};
 use dcomplete_net::DepthModel;
 
 use crate::console::Console;
-use crate::dataset::{folder_name, is_dataset, open_dataset, stem_of, IntrinsicsSource};
+use crate::dataset::{folder_name, is_dataset, open_dataset, stem_of, Cameras, IntrinsicsSource};
 use crate::frame::{ms_since, FramePipeline};
 use crate::outputs::{write_frame, OutputOptions};
 use crate::record::{read_ok_lines, FrameKey, FrameRecord, FramesLog};
@@ -85,7 +85,10 @@ fn discover(options: &InferOptions) -> Result<Vec<FrameJob>, Fatal> {
     let mut jobs = Vec::new();
     for input in &options.inputs {
         if input.is_dir() {
-            let dataset = open_dataset(input, run_wide.clone()).map_err(Fatal)?;
+            let cameras = run_wide
+                .clone()
+                .map_or(Cameras::FromDataset, Cameras::Explicit);
+            let dataset = open_dataset(input, cameras).map_err(Fatal)?;
             let subdir = if nested {
                 dataset.folder_name.clone()
             } else {

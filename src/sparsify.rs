@@ -3,12 +3,10 @@
 //! of the other commands.
 
 use std::path::{Path, PathBuf};
-use std::sync::Arc;
 
 use dcomplete_eval::sparsify::{sparsify_dataset, SparsifyFrame, SparsifyOptions};
-use dcomplete_io::camera::{Distortion, Intrinsics};
 
-use crate::dataset::{open_dataset, Dataset};
+use crate::dataset::{open_dataset, Cameras, Dataset};
 use crate::{EXIT_FATAL, EXIT_FRAME_FAILED, EXIT_OK};
 
 /// Everything `sparsify` needs.
@@ -128,19 +126,7 @@ pub fn run(run: &SparsifyRun) -> i32 {
 
 /// Opens a dataset that needs rgb/ and gt/ but no camera.
 fn open_for_sparsify(dir: &Path) -> Result<Dataset, String> {
-    // An explicit camera keeps open_dataset from reading (and rejecting) intrinsics.json,
-    // which sparsify never uses.
-    let unused_camera = Arc::new(Intrinsics {
-        fx: 1.0,
-        fy: 1.0,
-        cx: 0.0,
-        cy: 0.0,
-        skew: 0.0,
-        width: 1,
-        height: 1,
-        distortion: Distortion::None,
-    });
-    let dataset = open_dataset(dir, Some(unused_camera))?;
+    let dataset = open_dataset(dir, Cameras::Unused)?;
     if !dir.join("gt").is_dir() {
         return Err(format!(
             "{}: no gt/ folder (sparsify samples dense ground truth)",
