@@ -177,9 +177,7 @@ impl<'m> FramePipeline<'m> {
 
         let start = Instant::now();
         let output = match phases {
-            Some(phases) => self
-                .model
-                .forward_traced(&tensor, &mut |_, _| {}, Some(phases)),
+            Some(phases) => self.model.forward_timed(&tensor, phases),
             None => self.model.forward(&tensor),
         }
         .map_err(|e| format!("network: {e}"))?;

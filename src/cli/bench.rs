@@ -6,13 +6,13 @@ use std::time::Instant;
 use clap::Args;
 use dcomplete::bench::{network_flops, synthetic_input, Samples};
 use dcomplete::frame::FramePipeline;
-use dcomplete::model::{load_model, ModelArgs};
+use dcomplete::model::ModelArgs;
 use dcomplete_io::camera::{Distortion, Intrinsics};
 use dcomplete_io::image::read_image;
 use dcomplete_io::points::{PointsFile, PointsFormat};
 use dcomplete_net::{PhaseTimes, Tensor};
 
-use super::{fatal, thread_pool};
+use super::{fatal, load, thread_pool};
 
 /// Times the network per phase (embed, attention, mlp, encoder_other, reassemble, fusion,
 /// head) on a synthetic input of --size, or the whole pipeline on --image (adds read,
@@ -49,20 +49,14 @@ pub struct BenchArgs {
 
 /// Runs the command; returns the exit status.
 pub fn run(args: BenchArgs) -> i32 {
-    let Some(spec) = args.model.model.clone() else {
-        return fatal("--model is required");
-    };
     let pool = match thread_pool(args.threads) {
         Ok(p) => p,
         Err(status) => return status,
     };
-    let (model, warnings) = match load_model(&spec, &args.model) {
+    let model = match load(&args.model) {
         Ok(m) => m,
-        Err(e) => return fatal(e),
+        Err(status) => return status,
     };
-    for warning in warnings {
-        eprintln!("warning: {spec}: {warning}");
-    }
     let result = pool.install(|| match &args.image {
         Some(image) => bench_pipeline(&model, image, &args),
         None => bench_network(&model, &args),
@@ -105,7 +99,7 @@ fn bench_network(
         let mut phases = PhaseTimes::default();
         let start = Instant::now();
         model
-            .forward_traced(&input, &mut |_, _| {}, Some(&mut phases))
+            .forward_timed(&input, &mut phases)
             .map_err(|e| e.to_string())?;
         if run >= args.warmup {
             samples.add(start.elapsed(), &phases, &[]);

@@ -3,11 +3,11 @@
 use std::path::PathBuf;
 
 use clap::Args;
-use dcomplete::model::{load_model, ModelArgs};
+use dcomplete::model::ModelArgs;
 use dcomplete::{EXIT_FRAME_FAILED, EXIT_OK};
 use dcomplete_net::{parity, Tensor, WeightMap};
 
-use super::{fatal, thread_pool};
+use super::{fatal, load, thread_pool};
 
 /// Runs the network on a stored, preprocessed input tensor and compares every stage the
 /// expected file holds (max abs / mean abs / relative error). Exit 0 pass, 1 final output
@@ -35,20 +35,14 @@ pub struct ParityArgs {
 
 /// Runs the command; returns the exit status.
 pub fn run(args: ParityArgs) -> i32 {
-    let Some(spec) = args.model.model.clone() else {
-        return fatal("--model is required");
-    };
     let pool = match thread_pool(args.threads) {
         Ok(p) => p,
         Err(status) => return status,
     };
-    let (model, warnings) = match load_model(&spec, &args.model) {
+    let model = match load(&args.model) {
         Ok(m) => m,
-        Err(e) => return fatal(e),
+        Err(status) => return status,
     };
-    for warning in warnings {
-        eprintln!("warning: {spec}: {warning}");
-    }
     let input = match read_input(&args.input) {
         Ok(t) => t,
         Err(e) => return fatal(e),
@@ -61,7 +55,7 @@ pub fn run(args: ParityArgs) -> i32 {
         Ok(r) => r,
         Err(e) => return fatal(e),
     };
-    report.model = spec;
+    report.model = args.model.model.clone().unwrap_or_default();
     if args.json {
         match serde_json::to_string(&report) {
             Ok(line) => println!("{line}"),

@@ -3,13 +3,12 @@
 use std::path::PathBuf;
 
 use clap::{Args, ValueEnum};
-use dcomplete::model::{load_model, ModelArgs};
-use dcomplete::outputs::OutputOptions;
+use dcomplete::model::ModelArgs;
 use dcomplete::replay::{self, ReplayRun};
 use dcomplete_io::intrinsics::read_intrinsics;
 use dcomplete_io::mcap::{Extrinsic, McapReplay, ReplayOptions};
 
-use super::{fatal, thread_pool};
+use super::{fatal, load, thread_pool, OutputArgs};
 
 /// `--camera-model`.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
@@ -30,14 +29,6 @@ pub struct ReplayArgs {
     log: PathBuf,
     #[command(flatten)]
     model: ModelArgs,
-    /// Output folder.
-    #[arg(
-        short = 'o',
-        long = "out",
-        value_name = "OUT",
-        default_value = "dcomplete-out"
-    )]
-    out: PathBuf,
     /// Image or CompressedImage topic [the only one in the log].
     #[arg(long, value_name = "TOPIC")]
     image_topic: Option<String>,
@@ -83,24 +74,8 @@ pub struct ReplayArgs {
     /// the image, camera_info and tf topics.
     #[arg(long, value_name = "FILE")]
     out_mcap: Option<PathBuf>,
-    /// Depth formats: comma-separated subset of exr, npy, png16 (png16 = 16-bit millimetres).
-    #[arg(long, value_name = "LIST")]
-    format: Vec<String>,
-    /// Also write a Turbo colour preview of inverse depth under OUT/preview/.
-    #[arg(long)]
-    preview: bool,
-    /// Also write a binary PLY point cloud (camera optical frame, RGB) under OUT/pointcloud/.
-    #[arg(long)]
-    pointcloud: bool,
-    /// Resume: skip frames whose ok line and files already exist in OUT.
-    #[arg(long)]
-    skip_existing: bool,
-    /// Print one JSON line per frame on stdout.
-    #[arg(long)]
-    json: bool,
-    /// Worker threads for the network [all cores].
-    #[arg(long, value_name = "N")]
-    threads: Option<usize>,
+    #[command(flatten)]
+    output: OutputArgs,
 }
 
 /// A duration option in seconds: finite and >= 0.
@@ -137,18 +112,18 @@ fn replay_options(args: &ReplayArgs) -> Result<ReplayOptions, String> {
 
 /// Runs the command; returns the exit status.
 pub fn run(args: ReplayArgs) -> i32 {
-    let outputs = match OutputOptions::new(&args.format, args.preview, args.pointcloud) {
+    let outputs = match args.output.options() {
         Ok(o) => o,
-        Err(e) => return fatal(e),
+        Err(status) => return status,
     };
-    let Some(spec) = args.model.model.clone() else {
+    if args.model.model.is_none() {
         return fatal("--model is required");
-    };
+    }
     let options = match replay_options(&args) {
         Ok(o) => o,
         Err(e) => return fatal(e),
     };
-    let pool = match thread_pool(args.threads) {
+    let pool = match thread_pool(args.output.threads) {
         Ok(p) => p,
         Err(status) => return status,
     };
@@ -161,20 +136,17 @@ pub fn run(args: ReplayArgs) -> i32 {
             return e.exit_code();
         }
     };
-    let (model, warnings) = match load_model(&spec, &args.model) {
+    let model = match load(&args.model) {
         Ok(m) => m,
-        Err(e) => return fatal(e),
+        Err(status) => return status,
     };
-    for warning in warnings {
-        eprintln!("warning: {spec}: {warning}");
-    }
     let run = ReplayRun {
-        out: args.out,
+        out: args.output.out,
         outputs,
         save_points: args.save_points,
         out_mcap: args.out_mcap,
-        skip_existing: args.skip_existing,
-        json: args.json,
+        skip_existing: args.output.skip_existing,
+        json: args.output.json,
         skip_bad: args.skip_bad,
     };
     pool.install(|| replay::run(&model, &log, &run))
