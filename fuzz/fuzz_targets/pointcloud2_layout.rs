@@ -33,7 +33,7 @@ impl Writer {
 
     fn u32(&mut self, v: u32) {
         if self.wire == Wire::Cdr {
-            while (self.out.len() - 4) % 4 != 0 {
+            while !(self.out.len() - 4).is_multiple_of(4) {
                 self.out.push(0);
             }
         }

@@ -140,6 +140,10 @@ pub fn remove_live_temps() {
     }
 }
 
+/// Environment variable arming the fault seam in a spawned binary (test-only): its value
+/// `n` is read once, at the first staged write, as by [`inject_write_failure_after`].
+pub const FAIL_WRITE_AFTER_ENV: &str = "DCOMPLETE_TEST_FAIL_WRITE_AFTER";
+
 /// Test-only fault seam: the `n`-th staged write from now on (`n = 1`: the next one) fails
 /// with an I/O error as a full disk would; `n = 0` disarms it. Process-wide.
 #[doc(hidden)]
@@ -149,6 +153,15 @@ pub fn inject_write_failure_after(n: usize) {
 
 /// True iff this write is the one the fault seam chose (counts the write down).
 fn injected_failure() -> bool {
+    static FROM_ENV: std::sync::Once = std::sync::Once::new();
+    FROM_ENV.call_once(|| {
+        if let Some(n) = std::env::var(FAIL_WRITE_AFTER_ENV)
+            .ok()
+            .and_then(|v| v.parse().ok())
+        {
+            inject_write_failure_after(n);
+        }
+    });
     FAIL_COUNTDOWN
         .fetch_update(Ordering::SeqCst, Ordering::SeqCst, |k| k.checked_sub(1))
         .is_ok_and(|k| k == 1)

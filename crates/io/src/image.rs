@@ -54,6 +54,7 @@ pub fn decode_image(bytes: &[u8], name: &str) -> Result<DecodedImage, Error> {
         Some(ImageFormat::Jpeg) if !jpeg_reaches_end(bytes) => {
             return Err(fail("truncated JPEG (no end-of-image marker)".into()))
         }
+        Some(ImageFormat::Png) => check_png_palette(bytes).map_err(fail)?,
         Some(_) => {}
     }
     let mut decoder = reader
@@ -111,6 +112,32 @@ fn jpeg_reaches_end(bytes: &[u8]) -> bool {
             }
         }
     }
+}
+
+/// Checks the PLTE chunk length, which the `png` crate (0.18) indexes without checking: a
+/// PLTE that is not 3 x (1..=256) bytes panics inside its palette expansion (found by
+/// fuzzing, issue 9; the PNG standard makes such a file invalid). Chunks are walked up to
+/// the first IDAT; anything else malformed is left to the decoder.
+fn check_png_palette(bytes: &[u8]) -> Result<(), String> {
+    let mut at = 8; // after the signature
+    while let Some(header) = bytes.get(at..at + 8) {
+        let len = u32::from_be_bytes([header[0], header[1], header[2], header[3]]) as usize;
+        match &header[4..8] {
+            b"PLTE" if !len.is_multiple_of(3) || !(3..=768).contains(&len) => {
+                return Err(format!(
+                    "PNG chunk PLTE has {len} bytes, not 3 x 1..256 palette entries"
+                ));
+            }
+            b"IDAT" | b"IEND" => break,
+            _ => {}
+        }
+        // length, type, data, CRC
+        match at.checked_add(12).and_then(|a| a.checked_add(len)) {
+            Some(next) => at = next,
+            None => break,
+        }
+    }
+    Ok(())
 }
 
 /// Rejects empty images and images above [`MAX_PIXELS`].
