@@ -1,19 +1,8 @@
 //! `dcomplete convert`, `inspect` and `parity` through the binary: a PyTorch checkpoint as a
 //! user has it becomes a safetensors file that needs no flags and gives the same network.
 
-use std::path::PathBuf;
-use std::process::{Command, Output};
-
-fn repo() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-}
-
-fn dcomplete(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_dcomplete"))
-        .args(args)
-        .output()
-        .expect("run dcomplete")
-}
+mod common;
+use common::{dcomplete, repo};
 
 fn text(bytes: &[u8]) -> String {
     String::from_utf8_lossy(bytes).to_string()

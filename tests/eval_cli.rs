@@ -3,51 +3,18 @@
 //! computed by hand or by naive loops here, and every usage error.
 
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
 
 use dcomplete_io::depth::{encode_exr, encode_npy, encode_png16, encode_preview, read_depth};
 use serde_json::Value;
 
-fn repo() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-}
-
-fn tiny_model() -> String {
-    repo()
-        .join("fixtures/tiny/model.safetensors")
-        .display()
-        .to_string()
-}
+mod common;
+use common::{copy_tree, dcomplete, repo, stderr, tiny_model};
 
 fn relative_model() -> String {
     repo()
         .join("fixtures/tiny/relative/model.safetensors")
         .display()
         .to_string()
-}
-
-fn dcomplete(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_dcomplete"))
-        .args(args)
-        .output()
-        .expect("run dcomplete")
-}
-
-fn stderr(out: &Output) -> String {
-    String::from_utf8_lossy(&out.stderr).to_string()
-}
-
-fn copy_tree(from: &Path, to: &Path) {
-    std::fs::create_dir_all(to).unwrap();
-    for entry in std::fs::read_dir(from).unwrap() {
-        let entry = entry.unwrap();
-        let target = to.join(entry.file_name());
-        if entry.path().is_dir() {
-            copy_tree(&entry.path(), &target);
-        } else {
-            std::fs::copy(entry.path(), target).unwrap();
-        }
-    }
 }
 
 fn write(path: &Path, bytes: &[u8]) {

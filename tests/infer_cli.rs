@@ -2,79 +2,18 @@
 //! computed independently with the PyTorch reference (tools/make_infer_expected.py), and the
 //! documented behaviour on bad input.
 
-use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+use std::process::Command;
 
 use dcomplete_io::depth::read_depth;
 
-fn repo() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-}
-
-fn tiny_model() -> PathBuf {
-    repo().join("fixtures/tiny/model.safetensors")
-}
-
-fn dcomplete(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_dcomplete"))
-        .args(args)
-        .output()
-        .expect("run dcomplete")
-}
-
-fn stderr(out: &Output) -> String {
-    String::from_utf8_lossy(&out.stderr).to_string()
-}
+mod common;
+use common::{copy_tree, dcomplete, jsonl, read_exr_y, repo, stderr, tiny_model};
 
 /// A copy of fixtures/demo in a fresh temporary folder.
 fn demo_copy() -> tempfile::TempDir {
     let dir = tempfile::tempdir().unwrap();
     copy_tree(&repo().join("fixtures/demo"), dir.path());
     dir
-}
-
-fn copy_tree(from: &Path, to: &Path) {
-    std::fs::create_dir_all(to).unwrap();
-    for entry in std::fs::read_dir(from).unwrap() {
-        let entry = entry.unwrap();
-        let target = to.join(entry.file_name());
-        if entry.path().is_dir() {
-            copy_tree(&entry.path(), &target);
-        } else {
-            std::fs::copy(entry.path(), target).unwrap();
-        }
-    }
-}
-
-/// Reads a single-channel f32 EXR with the `exr` crate (independent of dcomplete's reader).
-fn read_exr_y(path: &Path) -> (usize, usize, Vec<f32>) {
-    use exr::prelude::*;
-    let image = read()
-        .no_deep_data()
-        .largest_resolution_level()
-        .all_channels()
-        .all_layers()
-        .all_attributes()
-        .from_file(path)
-        .unwrap();
-    let layer = &image.layer_data[0];
-    assert_eq!(layer.channel_data.list.len(), 1, "one channel");
-    let channel = &layer.channel_data.list[0];
-    assert_eq!(channel.name, Text::from("Y"));
-    let size = layer.size;
-    let values = match &channel.sample_data {
-        FlatSamples::F32(v) => v.clone(),
-        other => panic!("expected f32 samples, got {other:?}"),
-    };
-    (size.width(), size.height(), values)
-}
-
-fn jsonl(out: &Path) -> Vec<serde_json::Value> {
-    std::fs::read_to_string(out.join("frames.jsonl"))
-        .unwrap()
-        .lines()
-        .map(|l| serde_json::from_str(l).unwrap())
-        .collect()
 }
 
 #[test]
@@ -84,7 +23,7 @@ fn demo_matches_the_pytorch_reference() {
         "infer",
         repo().join("fixtures/demo").to_str().unwrap(),
         "--model",
-        tiny_model().to_str().unwrap(),
+        &tiny_model(),
         "-o",
         out.path().to_str().unwrap(),
         "--format",
@@ -156,7 +95,7 @@ fn missing_run_wide_intrinsics_is_fatal() {
         "infer",
         data.path().to_str().unwrap(),
         "--model",
-        tiny_model().to_str().unwrap(),
+        &tiny_model(),
         "-o",
         out.path().to_str().unwrap(),
     ]);
@@ -183,7 +122,7 @@ fn zero_focal_in_run_wide_intrinsics_exits_2_before_any_frame() {
         "infer",
         data.path().to_str().unwrap(),
         "--model",
-        tiny_model().to_str().unwrap(),
+        &tiny_model(),
         "-o",
         out.path().to_str().unwrap(),
     ]);
@@ -219,7 +158,7 @@ fn bad_points_and_images_fail_or_warn_per_frame() {
         "infer",
         d.to_str().unwrap(),
         "--model",
-        tiny_model().to_str().unwrap(),
+        &tiny_model(),
         "-o",
         out.path().to_str().unwrap(),
         "--json",
@@ -264,7 +203,7 @@ fn unwritable_output_folder_exits_2() {
         "infer",
         data.path().to_str().unwrap(),
         "--model",
-        tiny_model().to_str().unwrap(),
+        &tiny_model(),
         "-o",
         out.to_str().unwrap(),
     ]);
@@ -275,12 +214,7 @@ fn unwritable_output_folder_exits_2() {
 #[test]
 fn image_file_inputs_need_intrinsics() {
     let image = repo().join("fixtures/demo/rgb/000000.png");
-    let r = dcomplete(&[
-        "infer",
-        image.to_str().unwrap(),
-        "--model",
-        tiny_model().to_str().unwrap(),
-    ]);
+    let r = dcomplete(&["infer", image.to_str().unwrap(), "--model", &tiny_model()]);
     assert_eq!(r.status.code(), Some(2));
     assert!(stderr(&r).contains("--intrinsics"), "{}", stderr(&r));
 }
@@ -297,7 +231,7 @@ fn single_image_with_points_file_writes_every_format() {
         "--points",
         demo.join("sparse/000001.csv").to_str().unwrap(),
         "--model",
-        tiny_model().to_str().unwrap(),
+        &tiny_model(),
         "-o",
         out.path().to_str().unwrap(),
         "--format",
@@ -337,7 +271,7 @@ fn skip_existing_redoes_only_missing_frames() {
             "infer",
             demo.to_str().unwrap(),
             "--model",
-            model.to_str().unwrap(),
+            model.as_str(),
             "-o",
             out.path().to_str().unwrap(),
         ];

@@ -4,15 +4,14 @@
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+use std::process::Output;
 
 use dcomplete_io::mcap::McapLog;
 use dcomplete_io::ros::{self, Wire};
 use serde_json::Value;
 
-fn repo() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-}
+mod common;
+use common::{dcomplete, jsonl, read_exr_y, repo, stderr, tiny_model};
 
 fn shared_mcap(name: &str) -> PathBuf {
     repo().join("../shared/fixtures/mcap").join(name)
@@ -20,24 +19,6 @@ fn shared_mcap(name: &str) -> PathBuf {
 
 fn case(name: &str) -> PathBuf {
     repo().join("fixtures/mcap/cases").join(name)
-}
-
-fn tiny_model() -> String {
-    repo()
-        .join("fixtures/tiny/model.safetensors")
-        .display()
-        .to_string()
-}
-
-fn dcomplete(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_dcomplete"))
-        .args(args)
-        .output()
-        .expect("run dcomplete")
-}
-
-fn stderr(out: &Output) -> String {
-    String::from_utf8_lossy(&out.stderr).to_string()
 }
 
 /// `dcomplete replay LOG --model tiny -o OUT --threads 2 EXTRA...`.
@@ -65,14 +46,6 @@ fn gt(name: &str) -> Value {
     serde_json::from_str(&std::fs::read_to_string(shared_mcap(name)).unwrap()).unwrap()
 }
 
-fn jsonl(out: &Path) -> Vec<Value> {
-    std::fs::read_to_string(out.join("frames.jsonl"))
-        .unwrap()
-        .lines()
-        .map(|l| serde_json::from_str(l).unwrap())
-        .collect()
-}
-
 /// The (u, v, depth) rows of a `--save-points` CSV, checking its header.
 fn read_points(path: &Path) -> Vec<[f64; 3]> {
     let text = std::fs::read_to_string(path).unwrap();
@@ -85,27 +58,6 @@ fn read_points(path: &Path) -> Vec<[f64; 3]> {
             [v[0], v[1], v[2]]
         })
         .collect()
-}
-
-/// Reads a single-channel f32 EXR with the `exr` crate (independent of dcomplete's reader).
-fn read_exr_y(path: &Path) -> (usize, usize, Vec<f32>) {
-    use exr::prelude::*;
-    let image = read()
-        .no_deep_data()
-        .largest_resolution_level()
-        .all_channels()
-        .all_layers()
-        .all_attributes()
-        .from_file(path)
-        .unwrap();
-    let layer = &image.layer_data[0];
-    assert_eq!(layer.channel_data.list.len(), 1, "one channel");
-    let channel = &layer.channel_data.list[0];
-    let values = match &channel.sample_data {
-        FlatSamples::F32(v) => v.clone(),
-        other => panic!("expected f32 samples, got {other:?}"),
-    };
-    (layer.size.width(), layer.size.height(), values)
 }
 
 /// Same point set (greedy nearest match, no point used twice): u, v within 1e-3 px, depth

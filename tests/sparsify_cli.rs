@@ -3,37 +3,12 @@
 //! without candidates, and the output feeding `eval` directly.
 
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+use std::process::Output;
 
 use dcomplete_io::depth::{encode_png16, read_depth};
 
-fn repo() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-}
-
-fn dcomplete(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_dcomplete"))
-        .args(args)
-        .output()
-        .expect("run dcomplete")
-}
-
-fn stderr(out: &Output) -> String {
-    String::from_utf8_lossy(&out.stderr).to_string()
-}
-
-fn copy_tree(from: &Path, to: &Path) {
-    std::fs::create_dir_all(to).unwrap();
-    for entry in std::fs::read_dir(from).unwrap() {
-        let entry = entry.unwrap();
-        let target = to.join(entry.file_name());
-        if entry.path().is_dir() {
-            copy_tree(&entry.path(), &target);
-        } else {
-            std::fs::copy(entry.path(), target).unwrap();
-        }
-    }
-}
+mod common;
+use common::{copy_tree, dcomplete, repo, stderr};
 
 /// fixtures/demo without its sparse/ folder, plus 000003 whose GT has no valid pixel.
 fn dataset(root: &Path) -> PathBuf {
