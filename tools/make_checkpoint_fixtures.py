@@ -40,52 +40,9 @@ OUT = os.path.join(ROOT, "fixtures", "checkpoint")
 PATCH = 14
 
 
-def to_hf(sd, d):
-    """Original DAV2 keys -> transformers keys (spec 8.2), qkv split into query/key/value."""
-    out = {}
-    fusion = {1: 3, 2: 2, 3: 1, 4: 0}
-    head = {"depth_head.scratch.output_conv1": "head.conv1",
-            "depth_head.scratch.output_conv2.0": "head.conv2",
-            "depth_head.scratch.output_conv2.2": "head.conv3"}
-    for k, v in sd.items():
-        p = k.split(".")
-        if k == "pretrained.cls_token":
-            nk = "backbone.embeddings.cls_token"
-        elif k == "pretrained.mask_token":
-            nk = "backbone.embeddings.mask_token"
-        elif k == "pretrained.pos_embed":
-            nk = "backbone.embeddings.position_embeddings"
-        elif k.startswith("pretrained.patch_embed.proj."):
-            nk = "backbone.embeddings.patch_embeddings.projection." + p[-1]
-        elif k.startswith("pretrained.norm."):
-            nk = "backbone.layernorm." + p[-1]
-        elif k.startswith("pretrained.blocks."):
-            pre, rest = f"backbone.encoder.layer.{p[2]}.", ".".join(p[3:])
-            if rest.startswith("attn.qkv."):
-                for j, part in enumerate(("query", "key", "value")):
-                    out[pre + f"attention.attention.{part}.{p[-1]}"] = v[j * d:(j + 1) * d].clone()
-                continue
-            nk = pre + {"attn.proj.weight": "attention.output.dense.weight",
-                        "attn.proj.bias": "attention.output.dense.bias",
-                        "ls1.gamma": "layer_scale1.lambda1",
-                        "ls2.gamma": "layer_scale2.lambda1"}.get(rest, rest)
-        elif k.startswith("depth_head.projects."):
-            nk = f"neck.reassemble_stage.layers.{p[2]}.projection.{p[-1]}"
-        elif k.startswith("depth_head.resize_layers."):
-            nk = f"neck.reassemble_stage.layers.{p[2]}.resize.{p[-1]}"
-        elif k.startswith("depth_head.scratch.layer"):
-            nk = f"neck.convs.{int(p[2][5]) - 1}.weight"
-        elif k.startswith("depth_head.scratch.refinenet"):
-            rest = ".".join(p[3:])
-            for a, b in (("out_conv.", "projection."), ("resConfUnit1.", "residual_layer1."),
-                         ("resConfUnit2.", "residual_layer2."), ("conv1.", "convolution1."),
-                         ("conv2.", "convolution2.")):
-                rest = rest.replace(a, b)
-            nk = f"neck.fusion_stage.layers.{fusion[int(p[2][-1])]}.{rest}"
-        else:
-            nk = head[".".join(p[:-1])] + "." + p[-1]
-        out[nk] = v.clone()
-    return out
+# The HF mapping (spec 8.2) is the fixture generator's own, so both fixture sets agree.
+sys.path.insert(0, SHARED)
+from make_tiny import to_hf  # noqa: E402
 
 
 def save_hf(sd, cfg, folder, dtype):
