@@ -14,6 +14,8 @@ use dcomplete_net::{PhaseTimes, Tensor};
 
 use super::{fatal, load, thread_pool};
 
+/// Time the network (or the whole pipeline) on this machine.
+///
 /// Times the network per phase (embed, attention, mlp, encoder_other, reassemble, fusion,
 /// head) on a synthetic input of --size, or the whole pipeline on --image (adds read,
 /// preprocess, postprocess, write). Prints min and median, GFLOP/s and peak RSS; use it to

@@ -15,6 +15,8 @@ pub enum HeadArg {
     Relu,
 }
 
+/// Convert a checkpoint to safetensors with dcomplete metadata.
+///
 /// Converts a checkpoint as users have it (PyTorch .pth with the original DAV2 keys, a Hugging
 /// Face folder, or safetensors) to safetensors in the original layout plus `dcomplete.*`
 /// metadata (heads, layers, head, f_c, d_min, d_max, focal reference, input size, source

@@ -11,6 +11,8 @@ use dcomplete_net::{DepthModel, ModelKind};
 
 use super::{fatal, thread_pool};
 
+/// The paper's evaluation: ranked MAE/RMSE tables for models, baselines and predictions.
+///
 /// Scores methods against the ground truth of dataset folders (rgb/, sparse/, gt/,
 /// intrinsics.json) with the paper's protocol: MAE, RMSE, AbsRel, delta1 per frame, averaged
 /// over frames, plus pooled variants; writes report.md (ranked table), report.json and

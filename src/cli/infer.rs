@@ -8,6 +8,8 @@ use dcomplete::model::ModelArgs;
 
 use super::{load, thread_pool, OutputArgs};
 
+/// Images + sparse depth points -> metric depth maps.
+///
 /// Metric depth maps for images with sparse points: one EXR per image under OUT/depth/,
 /// plus frames.jsonl. INPUT is an image file (with --intrinsics and --points) or a dataset
 /// folder (rgb/, sparse/, intrinsics.json).

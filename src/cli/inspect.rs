@@ -6,6 +6,8 @@ use clap::Args;
 
 use super::fatal;
 
+/// Show what a checkpoint is: layout, configuration, parameters, kind.
+///
 /// Shows a checkpoint's layout (original or Hugging Face), resolved configuration, parameter
 /// count, dtypes and metadata, and whether it is a 4-channel depth-completion model or a
 /// 3-channel relative DAV2.

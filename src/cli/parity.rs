@@ -9,6 +9,8 @@ use dcomplete_net::{parity, Tensor, WeightMap};
 
 use super::{fatal, load, thread_pool};
 
+/// Compare the forward pass with stored PyTorch reference stages.
+///
 /// Runs the network on a stored, preprocessed input tensor and compares every stage the
 /// expected file holds (max abs / mean abs / relative error). Exit 0 pass, 1 final output
 /// over --tol, 2 error.

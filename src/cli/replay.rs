@@ -19,6 +19,8 @@ pub enum CameraModel {
     Rectified,
 }
 
+/// Depth completion over an MCAP robot log (ROS 1 or ROS 2).
+///
 /// Metric depth for every camera frame of an MCAP log (ROS 2 or ROS 1), with the radar or
 /// lidar points paired by stamp: one EXR per image under OUT/depth/<stamp_ns>.exr, plus
 /// frames.jsonl, and optionally an MCAP with /dcomplete/depth for Foxglove.

@@ -6,6 +6,8 @@ use clap::Args;
 use dcomplete::sparsify::{self, SparsifyRun};
 use dcomplete_eval::sparsify::SparsifyOptions;
 
+/// Simulate an extremely sparse depth sensor from dense ground truth.
+///
 /// Simulates an extremely sparse depth sensor from dense ground truth, as the paper's
 /// training sampler: Shi-Tomasi corners of the image (OpenCV goodFeaturesToTrack), N points
 /// uniform in [n-min, n-max] drawn among the corners with valid GT, optional multiplicative
