@@ -8,6 +8,23 @@ fn text(bytes: &[u8]) -> String {
     String::from_utf8_lossy(bytes).to_string()
 }
 
+/// `dcomplete parity` of `model` on the tiny fixture's input and expected stages.
+fn parity_on_tiny(model: &std::path::Path, extra: &[&str]) -> std::process::Output {
+    let (input, expected) = (
+        repo().join("fixtures/tiny/input.safetensors"),
+        repo().join("fixtures/tiny/expected.safetensors"),
+    );
+    let mut args = vec!["parity", "--model", model.to_str().unwrap()];
+    args.extend([
+        "--input",
+        input.to_str().unwrap(),
+        "--expected",
+        expected.to_str().unwrap(),
+    ]);
+    args.extend_from_slice(extra);
+    dcomplete(&args)
+}
+
 #[test]
 fn converted_pth_passes_parity_without_flags() {
     let dir = tempfile::tempdir().unwrap();
@@ -37,22 +54,7 @@ fn converted_pth_passes_parity_without_flags() {
     let summary: serde_json::Value = serde_json::from_slice(&r.stdout).unwrap();
     assert_eq!(summary["metadata"]["dcomplete.input_size"], "70");
     std::fs::remove_file(dir.path().join("config.json")).unwrap();
-    let parity = dcomplete(&[
-        "parity",
-        "--model",
-        out.to_str().unwrap(),
-        "--input",
-        repo()
-            .join("fixtures/tiny/input.safetensors")
-            .to_str()
-            .unwrap(),
-        "--expected",
-        repo()
-            .join("fixtures/tiny/expected.safetensors")
-            .to_str()
-            .unwrap(),
-        "--json",
-    ]);
+    let parity = parity_on_tiny(&out, &["--json"]);
     assert!(parity.status.success(), "{}", text(&parity.stderr));
     let report: serde_json::Value = serde_json::from_slice(&parity.stdout).unwrap();
     assert_eq!(report["pass"], true);
@@ -81,21 +83,7 @@ fn hugging_face_folder_converts_and_matches_the_reference() {
     let report: serde_json::Value = serde_json::from_slice(&inspect.stdout).unwrap();
     assert_eq!(report["in_channels"], 4);
     assert_eq!(report["parameters"], 221_617);
-    let parity = dcomplete(&[
-        "parity",
-        "--model",
-        out.to_str().unwrap(),
-        "--input",
-        repo()
-            .join("fixtures/tiny/input.safetensors")
-            .to_str()
-            .unwrap(),
-        "--expected",
-        repo()
-            .join("fixtures/tiny/expected.safetensors")
-            .to_str()
-            .unwrap(),
-    ]);
+    let parity = parity_on_tiny(&out, &[]);
     assert!(
         parity.status.success(),
         "{}{}",

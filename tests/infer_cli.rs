@@ -86,19 +86,31 @@ fn demo_matches_the_pytorch_reference() {
     }
 }
 
+/// `dcomplete infer DATA --model tiny -o OUT EXTRA...`.
+fn infer_dataset(
+    data: &std::path::Path,
+    out: &std::path::Path,
+    extra: &[&str],
+) -> std::process::Output {
+    let model = tiny_model();
+    let mut args = vec![
+        "infer",
+        data.to_str().unwrap(),
+        "--model",
+        &model,
+        "-o",
+        out.to_str().unwrap(),
+    ];
+    args.extend_from_slice(extra);
+    dcomplete(&args)
+}
+
 #[test]
 fn missing_run_wide_intrinsics_is_fatal() {
     let data = demo_copy();
     std::fs::remove_file(data.path().join("intrinsics.json")).unwrap();
     let out = tempfile::tempdir().unwrap();
-    let r = dcomplete(&[
-        "infer",
-        data.path().to_str().unwrap(),
-        "--model",
-        &tiny_model(),
-        "-o",
-        out.path().to_str().unwrap(),
-    ]);
+    let r = infer_dataset(data.path(), out.path(), &[]);
     // Without any intrinsics every frame fails (pipeline.md 6.1).
     assert_eq!(r.status.code(), Some(1), "{}", stderr(&r));
     assert!(stderr(&r).contains("no intrinsics"), "{}", stderr(&r));
@@ -118,14 +130,7 @@ fn zero_focal_in_run_wide_intrinsics_exits_2_before_any_frame() {
     )
     .unwrap();
     let out = tempfile::tempdir().unwrap();
-    let r = dcomplete(&[
-        "infer",
-        data.path().to_str().unwrap(),
-        "--model",
-        &tiny_model(),
-        "-o",
-        out.path().to_str().unwrap(),
-    ]);
+    let r = infer_dataset(data.path(), out.path(), &[]);
     assert_eq!(r.status.code(), Some(2), "{}", stderr(&r));
     assert!(stderr(&r).contains("intrinsics.json"), "{}", stderr(&r));
     assert!(!out.path().join("frames.jsonl").exists());
