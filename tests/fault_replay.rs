@@ -1,0 +1,113 @@
+//! SIGINT during `dcomplete replay` (issue 9, spec/pipeline.md 5.7, whose rules replay
+//! shares with infer): the real binary on the shared 20-frame sample log, signalled once or
+//! twice after the first ok line reaches frames.jsonl, then the output tree is inspected and
+//! the run resumed with `--skip-existing`.
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+use serde_json::Value;
+
+mod common;
+use common::faults::{
+    assert_consistent_tree, assert_nothing_partial, assert_resume_redoes_only_the_rest,
+    dcomplete_command, last_stderr_line, stems, Running,
+};
+use common::{repo, tiny_model};
+
+fn sample_log() -> PathBuf {
+    repo().join("../shared/fixtures/mcap/sample_ros2.mcap")
+}
+
+/// The stems of the sample log's frames in output order (`<stamp_ns>`, from its ground
+/// truth, which lists them by stamp).
+fn sample_stems() -> Vec<String> {
+    let gt = repo().join("../shared/fixtures/mcap/sample_ros2.gt.json");
+    let gt: Value = serde_json::from_str(&std::fs::read_to_string(gt).unwrap()).unwrap();
+    gt["frames"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|f| f["stamp_ns"].as_u64().unwrap().to_string())
+        .collect()
+}
+
+/// `replay` of the sample log into `out` with the tiny model on one thread and per-frame
+/// JSON on stdout. `--input-size 518` makes a frame take a few hundred ms (the tiny model's
+/// own size takes ~15 ms, and the whole log would be done before the signal lands).
+fn replay_command(out: &Path, extra: &[&str]) -> Command {
+    let mut cmd = dcomplete_command();
+    cmd.arg("replay")
+        .arg(sample_log())
+        .args(["--model", &tiny_model()])
+        .arg("-o")
+        .arg(out)
+        .args(["--threads", "1", "--input-size", "518", "--json"])
+        .args(extra);
+    cmd
+}
+
+/// One SIGINT once a frame is recorded: the frame in flight finishes, none starts, exit 130
+/// with ` (interrupted)`, the tree holds exactly the recorded frames (complete, no
+/// temporaries, a prefix of the log without gaps), and `--skip-existing` does the rest.
+#[test]
+fn first_sigint_finishes_the_frame_in_flight_and_resume_completes() {
+    let all = sample_stems();
+    let root = tempfile::tempdir().unwrap();
+    let out = root.path().join("out");
+    let mut run = Running::spawn(replay_command(&out, &[]));
+    let first = run.wait_for_ok_line(&out);
+    assert_eq!(first["stem"], all[0].as_str());
+    run.signal("INT");
+    let output = run.finish();
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    assert_eq!(output.status.code(), Some(130), "stderr: {stderr}");
+    let summary = last_stderr_line(&output.stderr);
+    assert!(
+        summary.ends_with(" (interrupted)"),
+        "summary line: {summary:?}"
+    );
+    let lines = assert_consistent_tree(&out);
+    let k = lines.len();
+    assert!(
+        (1..all.len()).contains(&k),
+        "{k} frame lines after an early SIGINT"
+    );
+    // Frames that never started have no line: the lines are the first k frames.
+    assert_eq!(stems(&lines), all[..k]);
+    assert!(lines.iter().all(|l| l["ok"] == Value::Bool(true)));
+    // The --json lines on stdout are those same frames.
+    let printed: Vec<Value> = String::from_utf8_lossy(&output.stdout)
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    assert_eq!(stems(&printed), all[..k]);
+    let resume = replay_command(&out, &["--skip-existing"]);
+    assert_resume_redoes_only_the_rest(resume, &out, &all);
+}
+
+/// Two SIGINTs with several files per frame (two depth formats, preview, points CSV): exit
+/// 130 at once, no temporaries, whatever is under a final name is complete and every ok
+/// line has its files; `--skip-existing` then redoes exactly the frames without an ok line
+/// (also those whose files made it to disk after the last frames.jsonl rewrite).
+#[test]
+fn second_sigint_exits_at_once_without_temporaries_and_resume_completes() {
+    let all = sample_stems();
+    let root = tempfile::tempdir().unwrap();
+    let out = root.path().join("out");
+    let extra = ["--format", "exr,npy", "--preview", "--save-points"];
+    let mut run = Running::spawn(replay_command(&out, &extra));
+    run.wait_for_ok_line(&out);
+    run.interrupt_twice();
+    let output = run.finish();
+    assert_eq!(
+        output.status.code(),
+        Some(130),
+        "stderr: {}",
+        String::from_utf8_lossy(&output.stderr)
+    );
+    assert_nothing_partial(&out);
+    let mut resume = extra.to_vec();
+    resume.push("--skip-existing");
+    assert_resume_redoes_only_the_rest(replay_command(&out, &resume), &out, &all);
+}
