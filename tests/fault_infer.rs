@@ -4,15 +4,15 @@
 //! Each test runs the real binary and inspects the output tree afterwards.
 
 use std::path::{Path, PathBuf};
-use std::process::Command;
+use std::process::{Command, Output};
 
-use dcomplete_io::atomic::FAIL_WRITE_AFTER_ENV;
+use dcomplete_io::atomic::{DISK_FULL_AFTER_ENV, FAIL_WRITE_AFTER_ENV};
 use serde_json::Value;
 
 mod common;
 use common::faults::{
-    assert_consistent_tree, assert_nothing_partial, assert_resume_redoes_only_the_rest,
-    dcomplete_command, last_stderr_line, stems, Running,
+    assert_consistent_tree, assert_depth_complete, assert_nothing_partial,
+    assert_resume_redoes_only_the_rest, dcomplete_command, last_stderr_line, stems, Running,
 };
 use common::{repo, tiny_model};
 
@@ -204,4 +204,125 @@ fn output_folder_unwritable_mid_run_fails_the_later_frames_cleanly() {
     assert!(lines[first_failed..]
         .iter()
         .all(|l| l["ok"] == Value::Bool(false)));
+}
+
+/// What the linux kernel and the disk-full seam both report.
+const NO_SPACE: &str = "No space left on device";
+
+/// The invariants after a run into a disk that filled up (5.3-5.6): exit status 1; the
+/// frames ran in order, the first ones ok and every one after the first failure failed
+/// with the full-disk error naming its file (the disk stays full); the ok frames' files
+/// are complete; nothing partial and no temporary is left under OUT. Returns how many
+/// frames succeeded.
+fn assert_filled_disk_run(out: &Path, output: &Output, n: usize) -> usize {
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    assert_eq!(output.status.code(), Some(1), "stderr: {stderr}");
+    let lines: Vec<Value> = String::from_utf8_lossy(&output.stdout)
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    assert_eq!(stems(&lines), first_stems(n), "every frame ran");
+    let ok = lines
+        .iter()
+        .take_while(|l| l["ok"] == Value::Bool(true))
+        .count();
+    assert!((1..n).contains(&ok), "{ok} of {n} frames ok: {stderr}");
+    for line in &lines[ok..] {
+        let error = line["error"].as_str().unwrap_or_default();
+        let stem = line["stem"].as_str().unwrap();
+        assert!(
+            line["ok"] == Value::Bool(false)
+                && error.contains(NO_SPACE)
+                && error.contains(&format!("{stem}.")),
+            "a frame after the disk filled must fail naming its file and the reason: {line}"
+        );
+    }
+    assert!(stderr.contains(NO_SPACE), "stderr: {stderr}");
+    for line in &lines[..ok] {
+        for file in line["outputs"].as_object().unwrap().values() {
+            assert_depth_complete(out, file.as_str().unwrap(), Some(line));
+        }
+    }
+    assert_nothing_partial(out);
+    ok
+}
+
+/// The disk fills at the 4th staged write (frame 0's EXR, the first frames.jsonl rewrite,
+/// frame 1's EXR, then frame 2's) and stays full: the later frames fail cleanly, the earlier
+/// keep their files, and once there is room `--skip-existing` redoes only what is missing.
+#[test]
+fn full_disk_fails_the_later_frames_cleanly_and_resume_completes() {
+    let n = 6;
+    let root = tempfile::tempdir().unwrap();
+    let dataset = demo_dataset(root.path(), n);
+    let out = root.path().join("out");
+    let output = infer_command(&dataset, &out, &[])
+        .env(DISK_FULL_AFTER_ENV, "4")
+        .output()
+        .unwrap();
+    let ok = assert_filled_disk_run(&out, &output, n);
+    // Frames.jsonl could not be rewritten once the disk was full.
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    assert!(
+        stderr.contains(&format!("frames.jsonl: {NO_SPACE}")),
+        "stderr: {stderr}"
+    );
+    eprintln!("disk-full seam: {ok} of {n} frames ok before the disk filled");
+    let resume = infer_command(&dataset, &out, &["--skip-existing"]);
+    assert_resume_redoes_only_the_rest(resume, &out, &first_stems(n));
+}
+
+/// A tmpfs mount, unmounted when dropped.
+struct Tmpfs(PathBuf);
+
+impl Tmpfs {
+    /// Mounts a tmpfs of `size` (as `mount -o size=` spells it) at `dir`; None when this
+    /// machine does not allow it (not root, no mount namespace).
+    fn mount(dir: &Path, size: &str) -> Option<Tmpfs> {
+        std::fs::create_dir_all(dir).unwrap();
+        let mounted = Command::new("mount")
+            .args(["-t", "tmpfs", "-o", &format!("size={size}"), "tmpfs"])
+            .arg(dir)
+            .output()
+            .ok()?;
+        mounted.status.success().then(|| Tmpfs(dir.to_path_buf()))
+    }
+
+    fn resize(&self, size: &str) {
+        let status = Command::new("mount")
+            .args(["-o", &format!("remount,size={size}")])
+            .arg(&self.0)
+            .status()
+            .unwrap();
+        assert!(status.success(), "remount of {}", self.0.display());
+    }
+}
+
+impl Drop for Tmpfs {
+    fn drop(&mut self) {
+        let _ = Command::new("umount").arg(&self.0).status();
+    }
+}
+
+/// A real full disk: infer writes 12 npy depth maps (77 KB each) into a 320 KB tmpfs. The
+/// run must end as with the seam; after the tmpfs grows, `--skip-existing` completes it.
+/// Skipped where mounting is not allowed.
+#[test]
+fn real_full_tmpfs_fails_the_later_frames_cleanly_and_resume_completes() {
+    let n = 12;
+    let root = tempfile::tempdir().unwrap();
+    let dataset = demo_dataset(root.path(), n);
+    let out = root.path().join("tmpfs");
+    let Some(tmpfs) = Tmpfs::mount(&out, "320k") else {
+        eprintln!("skipped: cannot mount a tmpfs here (needs root)");
+        return;
+    };
+    let output = infer_command(&dataset, &out, &["--format", "npy"])
+        .output()
+        .unwrap();
+    let ok = assert_filled_disk_run(&out, &output, n);
+    eprintln!("tmpfs: {ok} of {n} frames fitted");
+    tmpfs.resize("4m");
+    let resume = infer_command(&dataset, &out, &["--format", "npy", "--skip-existing"]);
+    assert_resume_redoes_only_the_rest(resume, &out, &first_stems(n));
 }

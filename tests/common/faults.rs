@@ -7,7 +7,7 @@ use std::path::Path;
 use std::process::{Child, Command, Output, Stdio};
 use std::time::{Duration, Instant};
 
-use dcomplete_io::atomic::FAIL_WRITE_AFTER_ENV;
+use dcomplete_io::atomic::{DISK_FULL_AFTER_ENV, FAIL_WRITE_AFTER_ENV};
 use dcomplete_io::depth::read_depth;
 use serde_json::Value;
 
@@ -19,7 +19,8 @@ const EXIT_DEADLINE: Duration = Duration::from_secs(120);
 /// The dcomplete binary with the fault seams disarmed (a developer's shell may export them).
 pub fn dcomplete_command() -> Command {
     let mut cmd = Command::new(env!("CARGO_BIN_EXE_dcomplete"));
-    cmd.env_remove(FAIL_WRITE_AFTER_ENV);
+    cmd.env_remove(FAIL_WRITE_AFTER_ENV)
+        .env_remove(DISK_FULL_AFTER_ENV);
     cmd
 }
 

@@ -6,7 +6,7 @@ use std::collections::HashSet;
 use std::fs;
 use std::io::Write;
 use std::path::{Path, PathBuf};
-use std::sync::atomic::{AtomicU64, AtomicUsize, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicU64, AtomicUsize, Ordering};
 use std::sync::{Mutex, MutexGuard};
 
 use crate::Error;
@@ -19,6 +19,13 @@ static LIVE_TEMPS: Mutex<Option<HashSet<PathBuf>>> = Mutex::new(None);
 
 /// Countdown of the test fault seam: 0 = off, k = the k-th next staged write fails.
 static FAIL_COUNTDOWN: AtomicUsize = AtomicUsize::new(0);
+
+/// The armed seam simulates a full disk (every write from the chosen one on fails) rather
+/// than one failing write.
+static FAULT_IS_DISK_FULL: AtomicBool = AtomicBool::new(false);
+
+/// The simulated disk is full: set when the disk-full seam fires, until it is re-armed.
+static DISK_FULL: AtomicBool = AtomicBool::new(false);
 
 /// The live-temporaries set; a panic elsewhere must not stop the cleanup, so poisoning is
 /// ignored.
@@ -144,27 +151,69 @@ pub fn remove_live_temps() {
 /// `n` is read once, at the first staged write, as by [`inject_write_failure_after`].
 pub const FAIL_WRITE_AFTER_ENV: &str = "DCOMPLETE_TEST_FAIL_WRITE_AFTER";
 
+/// Environment variable arming the full-disk variant of the seam in a spawned binary
+/// (test-only): its value `n` is read once, at the first staged write, as by
+/// [`inject_disk_full_after`]. It wins over [`FAIL_WRITE_AFTER_ENV`] if both are set.
+pub const DISK_FULL_AFTER_ENV: &str = "DCOMPLETE_TEST_DISK_FULL_AFTER";
+
+/// The error a write into the simulated full disk gets: what Linux reports for ENOSPC.
+const DISK_FULL_MESSAGE: &str = "No space left on device";
+
 /// Test-only fault seam: the `n`-th staged write from now on (`n = 1`: the next one) fails
-/// with an I/O error as a full disk would; `n = 0` disarms it. Process-wide.
+/// with an I/O error; `n = 0` disarms it. Process-wide.
 #[doc(hidden)]
 pub fn inject_write_failure_after(n: usize) {
+    arm(n, false);
+}
+
+/// Test-only fault seam simulating a full disk: from the `n`-th staged write on (`n = 1`:
+/// the next one) every write stores part of its bytes and then fails with
+/// [`std::io::ErrorKind::StorageFull`], "No space left on device"; `n = 0` disarms it
+/// (the disk has room again). Process-wide.
+#[doc(hidden)]
+pub fn inject_disk_full_after(n: usize) {
+    arm(n, true);
+}
+
+fn arm(n: usize, disk_full: bool) {
+    DISK_FULL.store(false, Ordering::SeqCst);
+    FAULT_IS_DISK_FULL.store(disk_full, Ordering::SeqCst);
     FAIL_COUNTDOWN.store(n, Ordering::SeqCst);
 }
 
-/// True iff this write is the one the fault seam chose (counts the write down).
-fn injected_failure() -> bool {
+/// The failure the fault seam injects into this write, if any (counts the write down).
+fn injected_failure() -> Option<InjectedFailure> {
     static FROM_ENV: std::sync::Once = std::sync::Once::new();
     FROM_ENV.call_once(|| {
-        if let Some(n) = std::env::var(FAIL_WRITE_AFTER_ENV)
-            .ok()
-            .and_then(|v| v.parse().ok())
-        {
+        let count = |name| std::env::var(name).ok().and_then(|v| v.parse().ok());
+        if let Some(n) = count(DISK_FULL_AFTER_ENV) {
+            inject_disk_full_after(n);
+        } else if let Some(n) = count(FAIL_WRITE_AFTER_ENV) {
             inject_write_failure_after(n);
         }
     });
-    FAIL_COUNTDOWN
+    if DISK_FULL.load(Ordering::SeqCst) {
+        return Some(InjectedFailure::DiskFull);
+    }
+    let chosen = FAIL_COUNTDOWN
         .fetch_update(Ordering::SeqCst, Ordering::SeqCst, |k| k.checked_sub(1))
-        .is_ok_and(|k| k == 1)
+        .is_ok_and(|k| k == 1);
+    if !chosen {
+        None
+    } else if FAULT_IS_DISK_FULL.load(Ordering::SeqCst) {
+        DISK_FULL.store(true, Ordering::SeqCst);
+        Some(InjectedFailure::DiskFull)
+    } else {
+        Some(InjectedFailure::Once)
+    }
+}
+
+/// What the fault seam does to a write.
+enum InjectedFailure {
+    /// This write fails before writing anything.
+    Once,
+    /// The disk is full: part of the bytes land in the file, then the write fails.
+    DiskFull,
 }
 
 /// `.<name>.tmp-<anything>`.
@@ -179,10 +228,22 @@ fn write_file(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
         .write(true)
         .create_new(true)
         .open(path)?;
-    if injected_failure() {
-        return Err(std::io::Error::other(
-            "injected write failure (test fault seam)",
-        ));
+    match injected_failure() {
+        None => {}
+        Some(InjectedFailure::Once) => {
+            return Err(std::io::Error::other(
+                "injected write failure (test fault seam)",
+            ))
+        }
+        Some(InjectedFailure::DiskFull) => {
+            // A real full disk takes the blocks it still has before refusing the rest, so
+            // the temporary is left partial, as it would be.
+            file.write_all(&bytes[..bytes.len() / 2])?;
+            return Err(std::io::Error::new(
+                std::io::ErrorKind::StorageFull,
+                DISK_FULL_MESSAGE,
+            ));
+        }
     }
     file.write_all(bytes)?;
     file.flush()
