@@ -130,29 +130,103 @@ super::math::multiversion! {
     }
 }
 
-super::math::multiversion! {
-    /// One key block of the online softmax on a `keys x NR` score tile: updates the running
-    /// column maxima and sums, replaces the scores by `exp(s - max)` and leaves in `rescale`
-    /// the factor that earlier blocks' accumulators must be multiplied by.
-    fn online_softmax(tile: &mut [f32], max: &mut [f32], sum: &mut [f32], rescale: &mut [f32]) {
-        let mut block_max = [f32::NEG_INFINITY; NR];
-        for row in tile.chunks_exact(NR) {
-            block_max.iter_mut().zip(row).for_each(|(m, &v)| *m = m.max(v));
+/// One key block of the online softmax on a `keys x NR` score tile: updates the running
+/// column maxima and sums, replaces the scores by `exp(s - max)` and leaves in `rescale`
+/// the factor that earlier blocks' accumulators must be multiplied by.
+fn online_softmax(tile: &mut [f32], max: &mut [f32], sum: &mut [f32], rescale: &mut [f32]) {
+    assert!(
+        tile.len().is_multiple_of(NR) && [max.len(), sum.len(), rescale.len()] == [NR; 3],
+        "softmax tile of whole rows, statistics of one row"
+    );
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx512f") {
+        // SAFETY: AVX-512F is present; the lengths are checked above.
+        return unsafe { online_softmax_avx512(tile, max, sum, rescale) };
+    }
+    online_softmax_portable(tile, max, sum, rescale)
+}
+
+/// [`online_softmax`] in plain Rust, for CPUs without AVX-512.
+fn online_softmax_portable(
+    tile: &mut [f32],
+    max: &mut [f32],
+    sum: &mut [f32],
+    rescale: &mut [f32],
+) {
+    let mut block_max = [f32::NEG_INFINITY; NR];
+    for row in tile.chunks_exact(NR) {
+        block_max
+            .iter_mut()
+            .zip(row)
+            .for_each(|(m, &v)| *m = m.max(v));
+    }
+    for (((m, s), r), &b) in max
+        .iter_mut()
+        .zip(sum.iter_mut())
+        .zip(rescale.iter_mut())
+        .zip(&block_max)
+    {
+        let new_max = m.max(b);
+        *r = exp(*m - new_max);
+        *s *= *r;
+        *m = new_max;
+    }
+    let mut block_sum = [0.0f32; NR];
+    for row in tile.chunks_exact_mut(NR) {
+        for ((v, &m), s) in row.iter_mut().zip(max.iter()).zip(block_sum.iter_mut()) {
+            *v = exp(*v - m);
+            *s += *v;
         }
-        for (((m, s), r), &b) in max.iter_mut().zip(sum.iter_mut()).zip(rescale.iter_mut()).zip(&block_max) {
-            let new_max = m.max(b);
-            *r = exp(*m - new_max);
-            *s *= *r;
-            *m = new_max;
+    }
+    sum.iter_mut().zip(&block_sum).for_each(|(s, &b)| *s += b);
+}
+
+/// [`online_softmax`] with the tile's 4 vectors of a row and the statistics in registers:
+/// one pass for the maxima, one for `exp` and the sums, both row by row (the same order of
+/// summation as the portable version).
+///
+/// # Safety
+/// AVX-512F must be present; `tile` holds whole rows of `NR`, the statistics `NR` each.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+unsafe fn online_softmax_avx512(
+    tile: &mut [f32],
+    max: &mut [f32],
+    sum: &mut [f32],
+    rescale: &mut [f32],
+) {
+    use super::math::exp16;
+    use std::arch::x86_64::*;
+    const V: usize = NR / 16;
+    let lanes = |q: usize| q * 16;
+    let mut block_max = [_mm512_set1_ps(f32::NEG_INFINITY); V];
+    for row in tile.chunks_exact(NR) {
+        for (q, m) in block_max.iter_mut().enumerate() {
+            *m = _mm512_max_ps(*m, _mm512_loadu_ps(row.as_ptr().add(lanes(q))));
         }
-        let mut block_sum = [0.0f32; NR];
-        for row in tile.chunks_exact_mut(NR) {
-            for ((v, &m), s) in row.iter_mut().zip(max.iter()).zip(block_sum.iter_mut()) {
-                *v = exp(*v - m);
-                *s += *v;
-            }
+    }
+    let mut new_max = [_mm512_setzero_ps(); V];
+    for (q, (m, b)) in new_max.iter_mut().zip(&block_max).enumerate() {
+        let old = _mm512_loadu_ps(max.as_ptr().add(lanes(q)));
+        *m = _mm512_max_ps(old, *b);
+        let r = exp16(_mm512_sub_ps(old, *m));
+        _mm512_storeu_ps(rescale.as_mut_ptr().add(lanes(q)), r);
+        _mm512_storeu_ps(max.as_mut_ptr().add(lanes(q)), *m);
+        let s = _mm512_loadu_ps(sum.as_ptr().add(lanes(q)));
+        _mm512_storeu_ps(sum.as_mut_ptr().add(lanes(q)), _mm512_mul_ps(s, r));
+    }
+    let mut block_sum = [_mm512_setzero_ps(); V];
+    for row in tile.chunks_exact_mut(NR) {
+        for (q, (s, m)) in block_sum.iter_mut().zip(&new_max).enumerate() {
+            let at = row.as_mut_ptr().add(lanes(q));
+            let e = exp16(_mm512_sub_ps(_mm512_loadu_ps(at), *m));
+            _mm512_storeu_ps(at, e);
+            *s = _mm512_add_ps(*s, e);
         }
-        sum.iter_mut().zip(&block_sum).for_each(|(s, &b)| *s += b);
+    }
+    for (q, b) in block_sum.iter().enumerate() {
+        let at = sum.as_mut_ptr().add(lanes(q));
+        _mm512_storeu_ps(at, _mm512_add_ps(_mm512_loadu_ps(at), *b));
     }
 }
 
@@ -213,6 +287,27 @@ mod tests {
                 &format!("attention t={t}"),
             );
         }
+    }
+
+    #[test]
+    fn softmax_paths_agree() {
+        // Two key blocks of 7 rows, peaked scores, a first block from the initial state.
+        let scores: Vec<f32> = random(2 * 7 * NR, 21).iter().map(|v| 30.0 * v).collect();
+        let run = |f: fn(&mut [f32], &mut [f32], &mut [f32], &mut [f32])| {
+            let (mut max, mut sum, mut rescale) = ([f32::NEG_INFINITY; NR], [0.0; NR], [0.0; NR]);
+            let mut tile = scores.clone();
+            let mut seen = Vec::new();
+            for block in tile.chunks_exact_mut(7 * NR) {
+                f(block, &mut max, &mut sum, &mut rescale);
+                seen.extend_from_slice(&rescale);
+            }
+            seen.extend_from_slice(&sum);
+            (tile, seen)
+        };
+        let (want_tile, want_stats) = run(online_softmax_portable);
+        let (tile, stats) = run(online_softmax);
+        assert_close(&tile, &want_tile, 3e-7, "softmax probabilities");
+        assert_close(&stats, &want_stats, 3e-7, "softmax rescale and sums");
     }
 
     #[test]

@@ -202,7 +202,7 @@ pub(crate) unsafe fn gemm_packed_raw(
         }
         return;
     }
-    let kernel = select_kernel();
+    let kernels = select_kernels();
     let panels = m.div_ceil(MR);
     for p0 in (0..k).step_by(KC) {
         let kc = KC.min(k - p0);
@@ -214,7 +214,7 @@ pub(crate) unsafe fn gemm_packed_raw(
                 for i in i0..panels.min(i0 + MC_PANELS) {
                     let mr = MR.min(m - i * MR);
                     let ap = &a[(p0 * panels + i * kc) * MR..][..kc * MR];
-                    kernel(kc, ap, bp, c.add(i * MR * ldc + j * NR), ldc, mr, nr, add);
+                    kernels[mr - 1](kc, ap, bp, c.add(i * MR * ldc + j * NR), ldc, mr, nr, add);
                 }
             }
         }
@@ -224,14 +224,23 @@ pub(crate) unsafe fn gemm_packed_raw(
 /// A micro-kernel: `C[mr x nr] (+)= A_panel B_panel` over `kc` steps.
 type Kernel = unsafe fn(usize, &[f32], &[f32], *mut f32, usize, usize, usize, bool);
 
-fn select_kernel() -> Kernel {
+/// The micro-kernel for each panel height `1..=MR` (entry `mr - 1`): a partial last panel
+/// (32 or 64 output channels are 6 panels of 6 rows minus 4 or 2) then costs only its own rows.
+fn select_kernels() -> [Kernel; MR] {
     #[cfg(target_arch = "x86_64")]
     {
         if std::arch::is_x86_feature_detected!("avx512f") {
-            return kernel_avx512;
+            return [
+                kernel_avx512::<1>,
+                kernel_avx512::<2>,
+                kernel_avx512::<3>,
+                kernel_avx512::<4>,
+                kernel_avx512::<5>,
+                kernel_avx512::<6>,
+            ];
         }
     }
-    kernel_portable
+    [kernel_portable; MR]
 }
 
 /// Plain-Rust micro-kernel, same contract as the AVX-512 one.
@@ -265,14 +274,15 @@ unsafe fn kernel_portable(
     }
 }
 
-/// AVX-512 micro-kernel: 6 x 64 accumulators in 24 registers, B rows loaded, A broadcast.
+/// AVX-512 micro-kernel over the first `R` rows of a panel: up to 6 x 64 accumulators in 24
+/// registers, B rows loaded, A broadcast. Rows from `R` on are neither computed nor stored.
 ///
 /// # Safety
-/// The CPU must support AVX-512F; `c + r * ldc + q` must be valid for `r < mr`, `q < nr`.
+/// The CPU must support AVX-512F; `c + r * ldc + q` must be valid for `r < mr.min(R)`, `q < nr`.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f")]
 #[allow(clippy::too_many_arguments)]
-unsafe fn kernel_avx512(
+unsafe fn kernel_avx512<const R: usize>(
     kc: usize,
     a: &[f32],
     b: &[f32],
@@ -292,7 +302,7 @@ unsafe fn kernel_avx512(
     // Masked-off lanes and rows past `mr` are neither read nor written, so addresses may
     // lie past the tile; wrapping arithmetic keeps forming them well-defined.
     let at = |r: usize, q: usize| c.wrapping_add(r * ldc + q * 16);
-    let mut acc = [[_mm512_setzero_ps(); 4]; MR];
+    let mut acc = [[_mm512_setzero_ps(); 4]; R];
     for p in 0..kc {
         let bp = b.add(p * NR);
         let bv = [
@@ -423,7 +433,7 @@ mod tests {
         let mut kernels: Vec<Kernel> = vec![kernel_portable];
         #[cfg(target_arch = "x86_64")]
         if std::arch::is_x86_feature_detected!("avx512f") {
-            kernels.push(kernel_avx512);
+            kernels.push(kernel_avx512::<6>);
         }
         for kern in kernels {
             for &(m, n, k) in &[(6, 64, 9), (5, 17, 4), (1, 63, 2), (3, 33, 1)] {
@@ -457,6 +467,31 @@ mod tests {
                     );
                 }
             }
+        }
+    }
+
+    #[test]
+    fn every_panel_height_matches_naive() {
+        // m = 7..=12 ends on a last panel of each height 1..=6; the rows below m stay untouched.
+        for m in 7..=12 {
+            let (n, k) = (70, 19);
+            let a = random(m * k, m as u64);
+            let b = random(k * n, 5);
+            let expected = naive(m, n, k, MatRef::rows(&a, k), MatRef::rows(&b, n));
+            let mut c = vec![9.0; (m + 1) * n];
+            run(
+                None,
+                m,
+                n,
+                k,
+                MatRef::rows(&a, k),
+                MatRef::rows(&b, n),
+                &mut c,
+                n,
+                false,
+            );
+            assert_close(&c[..m * n], &expected, 1e-5, &format!("gemm m={m}"));
+            assert!(c[m * n..].iter().all(|&v| v == 9.0), "row past m untouched");
         }
     }
 

@@ -26,6 +26,34 @@ pub(crate) fn exp(x: f32) -> f32 {
     y * f32::from_bits(((ni + 127) << 23) as u32)
 }
 
+/// [`exp`] on 16 lanes: the same clamp, range reduction (with FMAs) and polynomial, with
+/// `vscalefps` forming `y 2^n` instead of integer exponent arithmetic, which saves a third
+/// of the instructions in the attention softmax; same accuracy bound.
+///
+/// # Safety
+/// The CPU must support AVX-512F.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+#[inline]
+pub(crate) unsafe fn exp16(x: std::arch::x86_64::__m512) -> std::arch::x86_64::__m512 {
+    use std::arch::x86_64::*;
+    let c = _mm512_set1_ps;
+    let x = _mm512_max_ps(_mm512_min_ps(x, c(88.0)), c(-87.0));
+    let n = _mm512_roundscale_ps::<{ _MM_FROUND_TO_NEAREST_INT | _MM_FROUND_NO_EXC }>(
+        _mm512_mul_ps(x, c(std::f32::consts::LOG2_E)),
+    );
+    let r = _mm512_fnmadd_ps(n, c(0.693_359_4), x);
+    let r = _mm512_fmadd_ps(n, c(2.121_944_4e-4), r);
+    let mut p = c(1.987_569_1e-4);
+    p = _mm512_fmadd_ps(p, r, c(1.398_199_9e-3));
+    p = _mm512_fmadd_ps(p, r, c(8.333_452e-3));
+    p = _mm512_fmadd_ps(p, r, c(4.166_579_6e-2));
+    p = _mm512_fmadd_ps(p, r, c(1.666_666_5e-1));
+    p = _mm512_fmadd_ps(p, r, c(0.5));
+    let y = _mm512_fmadd_ps(p, _mm512_mul_ps(r, r), _mm512_add_ps(r, c(1.0)));
+    _mm512_scalef_ps(y, n)
+}
+
 /// Below this |a|, erf is an odd polynomial; above, `1 - exp(q(|a|))`.
 const ERF_SPLIT: f32 = 0.927_734_4;
 
@@ -163,6 +191,31 @@ mod tests {
         }
         assert_eq!(exp(f32::NEG_INFINITY), exp(-87.0));
         assert!(exp(f32::NAN).is_nan());
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[test]
+    fn exp16_matches_f64() {
+        use std::arch::x86_64::*;
+        if !std::arch::is_x86_feature_detected!("avx512f") {
+            eprintln!("skipped: no AVX-512F on this CPU");
+            return;
+        }
+        let xs: Vec<f32> = grid(-87.0, 88.0, 200_000)
+            .chain([f32::NEG_INFINITY, -1e30, 1e30, 0.0, -0.0])
+            .collect();
+        for chunk in xs.chunks(16) {
+            let mut lanes = [0.0f32; 16];
+            lanes[..chunk.len()].copy_from_slice(chunk);
+            let mut got = [0.0f32; 16];
+            // SAFETY: AVX-512F was detected above.
+            unsafe { _mm512_storeu_ps(got.as_mut_ptr(), exp16(_mm512_loadu_ps(lanes.as_ptr()))) };
+            for (&x, &y) in lanes.iter().zip(&got) {
+                let want = (x.clamp(-87.0, 88.0) as f64).exp();
+                let rel = ((y as f64 - want) / want).abs();
+                assert!(rel < 2e-7, "exp16({x}) = {y}, rel error {rel}");
+            }
+        }
     }
 
     #[test]
