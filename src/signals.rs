@@ -22,7 +22,11 @@ pub fn install() {
         std::thread::spawn(move || {
             for _ in signals.forever() {
                 if INTERRUPTED.swap(true, Ordering::SeqCst) {
-                    dcomplete_io::atomic::remove_live_temps();
+                    // Held until the exit: the writer threads run on while the temporaries
+                    // are removed, and this guard is what stops them from creating a new
+                    // one or renaming a frame's files after the cleanup (they block on it,
+                    // and exit does not wait for them).
+                    let _writes_stopped = dcomplete_io::atomic::remove_live_temps();
                     std::process::exit(EXIT_INTERRUPTED);
                 }
             }

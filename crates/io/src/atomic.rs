@@ -1,8 +1,15 @@
 //! Atomic writes (spec/io.md 1.8, spec/pipeline.md 5.3): every output goes to a temporary
 //! `.<final name>.tmp-<pid>-<n>` beside its final path and is renamed over it when complete,
 //! so a final name never holds a partial file.
+//!
+//! The temporaries in existence are kept in a registry so that a second interrupt
+//! (spec/pipeline.md 5.7) can remove them before the process exits. Creating a temporary,
+//! renaming a frame's temporaries and that cleanup all happen under the registry's lock,
+//! and the cleanup keeps the lock until the process exits ([`remove_live_temps`]): without
+//! that, a writer thread could create a temporary just after the cleanup listed the
+//! registry, or rename one of a frame's files onto its final name, and leave it behind.
 
-use std::collections::HashSet;
+use std::collections::BTreeSet;
 use std::fs;
 use std::io::Write;
 use std::path::{Path, PathBuf};
@@ -14,8 +21,19 @@ use crate::Error;
 /// Per-process counter `n` of the temporary names.
 static NEXT_TEMP: AtomicU64 = AtomicU64::new(0);
 
+/// The temporaries of this process (see the module documentation).
+static REGISTRY: Mutex<Registry> = Mutex::new(Registry {
+    live: BTreeSet::new(),
+    closed: false,
+});
+
 /// Temporaries this process has created and not yet renamed or removed.
-static LIVE_TEMPS: Mutex<Option<HashSet<PathBuf>>> = Mutex::new(None);
+#[derive(Debug)]
+struct Registry {
+    live: BTreeSet<PathBuf>,
+    /// Set by [`remove_live_temps`]: no temporary is created or renamed any more.
+    closed: bool,
+}
 
 /// Countdown of the test fault seam: 0 = off, k = the k-th next staged write fails.
 static FAIL_COUNTDOWN: AtomicUsize = AtomicUsize::new(0);
@@ -27,12 +45,20 @@ static FAULT_IS_DISK_FULL: AtomicBool = AtomicBool::new(false);
 /// The simulated disk is full: set when the disk-full seam fires, until it is re-armed.
 static DISK_FULL: AtomicBool = AtomicBool::new(false);
 
-/// The live-temporaries set; a panic elsewhere must not stop the cleanup, so poisoning is
+/// The locked registry; a panic elsewhere must not stop the cleanup, so poisoning is
 /// ignored.
-fn live() -> MutexGuard<'static, Option<HashSet<PathBuf>>> {
-    LIVE_TEMPS
+fn registry() -> MutexGuard<'static, Registry> {
+    REGISTRY
         .lock()
         .unwrap_or_else(|poisoned| poisoned.into_inner())
+}
+
+/// The error of a write attempted after [`remove_live_temps`].
+fn closed_error() -> std::io::Error {
+    std::io::Error::new(
+        std::io::ErrorKind::Interrupted,
+        "interrupted: writes stopped by a second signal",
+    )
 }
 
 /// The files of one frame, written to temporaries and renamed together by
@@ -65,15 +91,30 @@ impl StagedFiles {
         temp_name.push(file_name);
         temp_name.push(format!(".tmp-{}-{n}", std::process::id()));
         let temp = dir.map_or_else(|| PathBuf::from(&temp_name), |d| d.join(&temp_name));
-        // Registered before it exists, so that a second interrupt can never miss it.
-        live().get_or_insert_with(HashSet::new).insert(temp.clone());
-        match write_file(&temp, bytes) {
+        let file = {
+            // Created and registered under one lock: the cleanup of a second interrupt
+            // either sees it or has run before, and then it is never created.
+            let mut registry = registry();
+            if registry.closed {
+                return Err(fail(closed_error()));
+            }
+            let file = fs::OpenOptions::new()
+                .write(true)
+                .create_new(true)
+                .open(&temp)
+                .map_err(fail)?;
+            registry.live.insert(temp.clone());
+            file
+        };
+        // Written outside the lock (a cleanup meanwhile unlinks the file, the writes then
+        // go nowhere).
+        match write_contents(file, bytes) {
             Ok(()) => {
                 self.staged.push((temp, final_path.to_path_buf()));
                 Ok(())
             }
             Err(e) => {
-                remove_temp(&temp);
+                remove_temp(&mut registry(), &temp);
                 Err(fail(e))
             }
         }
@@ -84,18 +125,26 @@ impl StagedFiles {
     /// frame leaves none of its files.
     pub fn commit(mut self) -> Result<(), Error> {
         let staged = std::mem::take(&mut self.staged);
+        // One lock for the whole frame: a second interrupt finds all its files renamed or
+        // none.
+        let mut registry = registry();
         for (i, (temp, final_path)) in staged.iter().enumerate() {
-            if let Err(e) = fs::rename(temp, final_path) {
+            let renamed = if registry.closed {
+                Err(closed_error())
+            } else {
+                fs::rename(temp, final_path)
+            };
+            if let Err(e) = renamed {
                 for (_, done) in &staged[..i] {
                     // Best effort: the error below is what the caller reports.
                     let _ = fs::remove_file(done);
                 }
                 for (rest, _) in &staged[i..] {
-                    remove_temp(rest);
+                    remove_temp(&mut registry, rest);
                 }
                 return Err(Error::io(final_path.display(), e));
             }
-            forget_temp(temp);
+            registry.live.remove(temp);
         }
         Ok(())
     }
@@ -103,8 +152,12 @@ impl StagedFiles {
 
 impl Drop for StagedFiles {
     fn drop(&mut self) {
+        if self.staged.is_empty() {
+            return;
+        }
+        let mut registry = registry();
         for (temp, _) in &self.staged {
-            remove_temp(temp);
+            remove_temp(&mut registry, temp);
         }
     }
 }
@@ -128,7 +181,7 @@ pub fn remove_stale_temps(dir: &Path) -> std::io::Result<usize> {
         if kind.is_dir() {
             removed += remove_stale_temps(&path)?;
         } else if is_temp_name(&entry.file_name().to_string_lossy())
-            && !live().as_ref().is_some_and(|set| set.contains(&path))
+            && !registry().live.contains(&path)
         {
             fs::remove_file(&path)?;
             removed += 1;
@@ -139,12 +192,27 @@ pub fn remove_stale_temps(dir: &Path) -> std::io::Result<usize> {
 
 /// Removes every temporary this process created and has not renamed yet (the second
 /// interrupt of spec/pipeline.md 5.7). Safe to call from any thread at any time.
-pub fn remove_live_temps() {
-    let temps = live().take().unwrap_or_default();
-    for temp in temps {
+///
+/// The returned guard holds the registry's lock: while it lives, no other thread can create
+/// a temporary or rename one onto its final name (they wait), so the caller keeps it until
+/// the process exits and no file appears after the cleanup. Once it is dropped, every later
+/// staged write or commit in this process fails with an "interrupted" error.
+#[must_use = "dropping the guard lets writer threads go on before the process exits"]
+pub fn remove_live_temps() -> WritesStopped {
+    let mut registry = registry();
+    registry.closed = true;
+    for temp in std::mem::take(&mut registry.live) {
         // Best effort: the process is about to exit.
         let _ = fs::remove_file(temp);
     }
+    WritesStopped { _lock: registry }
+}
+
+/// The lock of the temporaries' registry, held after the second interrupt's cleanup (see
+/// [`remove_live_temps`]).
+#[derive(Debug)]
+pub struct WritesStopped {
+    _lock: MutexGuard<'static, Registry>,
 }
 
 /// Environment variable arming the fault seam in a spawned binary (test-only): its value
@@ -222,12 +290,8 @@ fn is_temp_name(name: &str) -> bool {
         .is_some_and(|rest| rest.contains(".tmp-"))
 }
 
-/// Creates `path` exclusively and writes `bytes` to it.
-fn write_file(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
-    let mut file = fs::OpenOptions::new()
-        .write(true)
-        .create_new(true)
-        .open(path)?;
+/// Writes `bytes` to a freshly created temporary.
+fn write_contents(mut file: fs::File, bytes: &[u8]) -> std::io::Result<()> {
     match injected_failure() {
         None => {}
         Some(InjectedFailure::Once) => {
@@ -250,15 +314,8 @@ fn write_file(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
 }
 
 /// Deletes a temporary and forgets it.
-fn remove_temp(temp: &Path) {
-    // Best effort: it may not have been created.
+fn remove_temp(registry: &mut Registry, temp: &Path) {
+    // Best effort: it may have been removed already.
     let _ = fs::remove_file(temp);
-    forget_temp(temp);
-}
-
-/// Forgets a temporary that was renamed or removed.
-fn forget_temp(temp: &Path) {
-    if let Some(set) = live().as_mut() {
-        set.remove(temp);
-    }
+    registry.live.remove(temp);
 }

@@ -1,10 +1,11 @@
-//! Atomic writes (spec/io.md 1.8, spec/pipeline.md 5.3). The fault seam is process-wide, so
-//! its test lives alone in atomic_fault.rs.
+//! Atomic writes (spec/io.md 1.8, spec/pipeline.md 5.3). The fault seam and the second
+//! interrupt's cleanup are process-wide, so their tests live alone in atomic_fault.rs and
+//! atomic_interrupt.rs.
 
 use std::fs;
 use std::path::Path;
 
-use dcomplete_io::atomic::{remove_live_temps, remove_stale_temps, write_atomic, StagedFiles};
+use dcomplete_io::atomic::{remove_stale_temps, write_atomic, StagedFiles};
 
 /// Every file name in `dir`, sorted.
 fn names(dir: &Path) -> Vec<String> {
@@ -120,9 +121,6 @@ fn stale_and_live_temporaries() {
     left.retain(|n| !n.starts_with(".live.exr.tmp-"));
     assert_eq!(left, [".c.exr.tmpx", ".hidden", "a.exr", "x.tmp-1-0"]);
     assert_eq!(names(&sub).len(), 5, "the live temporary is kept");
-    // Second interrupt: every live temporary goes; the later drop is harmless.
-    remove_live_temps();
-    assert_eq!(names(&sub).len(), 4);
     drop(live);
     assert_eq!(names(&sub).len(), 4);
 }
