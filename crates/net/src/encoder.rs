@@ -1,5 +1,7 @@
 //! The DINOv2 ViT encoder up to the last intermediate layer (spec 4.2-4.6).
 
+use std::sync::{Arc, Mutex};
+
 use rayon::prelude::*;
 
 use crate::config::ModelConfig;
@@ -29,6 +31,10 @@ pub(crate) struct Encoder {
     cls: Vec<f32>,
     pos_embed: Vec<f32>,
     grid: usize,
+    /// The positional embedding resampled to the last grid seen (`hp`, `wp`): a video or an
+    /// image folder repeats one size, and the f64 bicubic resampling costs as much as the
+    /// patch embedding itself.
+    pos_cache: Mutex<Option<(usize, usize, Arc<Vec<f32>>)>>,
     blocks: Vec<Block>,
     norm: LayerNorm,
     heads: usize,
@@ -90,6 +96,7 @@ impl Encoder {
             cls,
             pos_embed,
             grid: g,
+            pos_cache: Mutex::new(None),
             blocks,
             norm: layer_norm(vb, "norm", d)?,
             heads: cfg.num_heads,
@@ -107,8 +114,8 @@ impl Encoder {
         trace.timed(Phase::Embed, || {
             self.patch.forward(x, h, w, &mut z[d..]);
             z[..d].copy_from_slice(&self.cls);
-            let pos = bicubic_pos_embed(&self.pos_embed, self.grid, d, hp, wp);
-            z.par_iter_mut().zip(&pos).for_each(|(v, p)| *v += p);
+            let pos = self.resampled_pos_embed(hp, wp);
+            z.par_iter_mut().zip(&pos[..]).for_each(|(v, p)| *v += p);
         });
         trace.emit("encoder.embed", &[1, t, d], &z);
         let m = self.blocks[0].fc1.out_dim();
@@ -133,6 +140,22 @@ impl Encoder {
             }
         }
         features
+    }
+
+    /// The positional embedding for a `hp x wp` patch grid, from the cache when the grid is
+    /// the last one seen.
+    fn resampled_pos_embed(&self, hp: usize, wp: usize) -> Arc<Vec<f32>> {
+        // A poisoned lock only means another forward panicked; the cache is then rebuilt.
+        let mut cache = self.pos_cache.lock().unwrap_or_else(|e| e.into_inner());
+        match &*cache {
+            Some((h, w, pos)) if (*h, *w) == (hp, wp) => Arc::clone(pos),
+            _ => {
+                let d = self.cls.len();
+                let pos = Arc::new(bicubic_pos_embed(&self.pos_embed, self.grid, d, hp, wp));
+                *cache = Some((hp, wp, Arc::clone(&pos)));
+                pos
+            }
+        }
     }
 
     fn block(&self, b: &Block, z: &mut [f32], buf: &mut Buffers, trace: &mut Trace) {

@@ -222,3 +222,41 @@ fn vits_stored_stages() {
         depth.max_abs
     );
 }
+
+#[test]
+fn alternating_input_sizes_match_fresh_models() {
+    // The resampled positional embedding is cached per grid: switching sizes back and forth
+    // on one model must give exactly what a model that never saw another size gives.
+    let dir = repo_fixture("tiny");
+    let load = || {
+        DepthModel::load(&dir.join("model.safetensors"), &PartialConfig::default())
+            .unwrap()
+            .0
+    };
+    let x = input(&dir.join("input.safetensors"));
+    let [_, c, h, w] = x.shape().try_into().expect("NCHW input");
+    let p = 14;
+    let crop = |hh: usize, ww: usize| {
+        let mut data = Vec::with_capacity(c * hh * ww);
+        for plane in x.data().chunks_exact(h * w) {
+            for row in plane.chunks_exact(w).take(hh) {
+                data.extend_from_slice(&row[..ww]);
+            }
+        }
+        Tensor::new(vec![1, c, hh, ww], data).unwrap()
+    };
+    let (a, b) = (crop(h, w), crop(h - p, w - 2 * p));
+    let shared = load();
+    let first = [
+        shared.forward(&a).unwrap(),
+        shared.forward(&b).unwrap(),
+        shared.forward(&a).unwrap(),
+    ];
+    assert_eq!(first[0], first[2], "size A after size B");
+    assert_eq!(
+        first[1],
+        load().forward(&b).unwrap(),
+        "size B on a fresh model"
+    );
+    assert_ne!(first[0].shape(), first[1].shape());
+}
