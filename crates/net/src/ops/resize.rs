@@ -3,6 +3,7 @@
 
 use rayon::prelude::*;
 
+use super::scratch::with_scratch;
 use super::{Buf, Planes};
 
 /// Per output sample of one axis: the two source indices and their weights.
@@ -56,15 +57,26 @@ pub fn upsample_bilinear_align_corners(
     out
 }
 
+/// Separable: every source row is interpolated along x once (an output row pair shares its
+/// source rows with its neighbours when upsampling), then each output row blends two of
+/// them with contiguous, vectorisable loads. The arithmetic per output value is the direct
+/// formula's, in the same order, so the result is bit for bit the same.
 fn resize_plane(src: &[f32], w: usize, ty: &[LinearTap], tx: &[LinearTap], out: &mut [f32]) {
-    for (row, t) in out.chunks_exact_mut(tx.len()).zip(ty) {
-        let (a, b) = (&src[t.i0 * w..][..w], &src[t.i1 * w..][..w]);
-        for (o, s) in row.iter_mut().zip(tx) {
-            let top = s.w0 * a[s.i0] + s.w1 * a[s.i1];
-            let bottom = s.w0 * b[s.i0] + s.w1 * b[s.i1];
-            *o = t.w0 * top + t.w1 * bottom;
+    let ow = tx.len();
+    let h = src.len() / w;
+    with_scratch(h * ow, 0, |rows, _| {
+        for (dst, line) in rows.chunks_exact_mut(ow).zip(src.chunks_exact(w)) {
+            for (o, s) in dst.iter_mut().zip(tx) {
+                *o = s.w0 * line[s.i0] + s.w1 * line[s.i1];
+            }
         }
-    }
+        for (row, t) in out.chunks_exact_mut(ow).zip(ty) {
+            let (top, bottom) = (&rows[t.i0 * ow..][..ow], &rows[t.i1 * ow..][..ow]);
+            for ((o, &a), &b) in row.iter_mut().zip(top).zip(bottom) {
+                *o = t.w0 * a + t.w1 * b;
+            }
+        }
+    });
 }
 
 /// [`upsample_bilinear_align_corners`] of every plane, parallel over planes.
