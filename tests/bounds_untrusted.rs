@@ -114,15 +114,14 @@ fn safetensors_header_length_of_a_terabyte() {
 fn safetensors_shape_of_10_to_the_12_elements() {
     let header = r#"{"w":{"dtype":"F32","shape":[1000000,1000000],"data_offsets":[0,16]}}"#;
     let e = safetensors_error(&safetensors_bytes(header.len() as u64, header, &[0; 16]));
-    // The safetensors crate's message names the field ("shape") but not the tensor.
-    assert_names(&e, &["crafted.safetensors", "shape"]);
+    assert_names(&e, &["crafted.safetensors", "`w`", "shape", "data_offsets"]);
 }
 
 #[test]
 fn safetensors_offsets_past_the_end_of_the_file() {
     let header = r#"{"w":{"dtype":"F32","shape":[250000000000],"data_offsets":[0,1000000000000]}}"#;
     let e = safetensors_error(&safetensors_bytes(header.len() as u64, header, &[0; 16]));
-    assert_names(&e, &["crafted.safetensors"]);
+    assert_names(&e, &["crafted.safetensors", "`w`", "data_offsets"]);
 }
 
 /// A `.npy` v1.0 file with the given header dictionary and `data`.
