@@ -153,11 +153,71 @@ macro_rules! multiversion {
 }
 pub(crate) use multiversion;
 
-multiversion! {
-    /// Applies GELU in place.
-    fn gelu_inplace(x: &mut [f32]) {
-        x.iter_mut().for_each(|v| *v = gelu(*v));
+/// Applies GELU in place ([`gelu16`] on CPUs with AVX-512).
+pub(crate) fn gelu_inplace(x: &mut [f32]) {
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx512f") {
+        // SAFETY: the CPU supports AVX-512F.
+        return unsafe { gelu_inplace_avx512(x) };
     }
+    x.iter_mut().for_each(|v| *v = gelu(*v));
+}
+
+/// [`gelu_inplace`] 16 lanes at a time, the tail through a masked load and store.
+///
+/// # Safety
+/// The CPU must support AVX-512F.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+unsafe fn gelu_inplace_avx512(x: &mut [f32]) {
+    use std::arch::x86_64::*;
+    let mut chunks = x.chunks_exact_mut(16);
+    for c in &mut chunks {
+        _mm512_storeu_ps(c.as_mut_ptr(), gelu16(_mm512_loadu_ps(c.as_ptr())));
+    }
+    let tail = chunks.into_remainder();
+    let mask = ((1u32 << tail.len()) - 1) as __mmask16;
+    let v = gelu16(_mm512_maskz_loadu_ps(mask, tail.as_ptr()));
+    _mm512_mask_storeu_ps(tail.as_mut_ptr(), mask, v);
+}
+
+/// [`gelu`] on 16 lanes: the same split and polynomials (as FMAs), with [`exp16`]; both
+/// branches are evaluated and blended, as the compiler does for the scalar loop.
+///
+/// # Safety
+/// The CPU must support AVX-512F.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+#[inline]
+pub(crate) unsafe fn gelu16(x: std::arch::x86_64::__m512) -> std::arch::x86_64::__m512 {
+    use std::arch::x86_64::*;
+    let c = _mm512_set1_ps;
+    let a = _mm512_mul_ps(x, c(std::f32::consts::FRAC_1_SQRT_2));
+    let t = _mm512_abs_ps(a);
+    // erfc_large(t)
+    let s = _mm512_mul_ps(t, t);
+    let mut q = _mm512_fmadd_ps(c(-1.728_534_7e-5), t, c(3.831_971_3e-4));
+    let u = _mm512_fmadd_ps(c(-3.883_964_4e-3), t, c(2.425_462_2e-2));
+    q = _mm512_fmadd_ps(q, s, u);
+    q = _mm512_fmadd_ps(q, t, c(-1.067_778_8e-1));
+    q = _mm512_fmadd_ps(q, t, c(-6.348_467e-1));
+    q = _mm512_fmadd_ps(q, t, c(-1.287_175_1e-1));
+    q = _mm512_fmsub_ps(q, t, t);
+    let tail = exp16(q);
+    // erf_small(a)
+    let s = _mm512_mul_ps(a, a);
+    let mut r = c(-5.967_617e-4);
+    r = _mm512_fmadd_ps(r, s, c(4.991_194_2e-3));
+    r = _mm512_fmadd_ps(r, s, c(-2.676_813_5e-2));
+    r = _mm512_fmadd_ps(r, s, c(1.128_199_3e-1));
+    r = _mm512_fmadd_ps(r, s, c(-3.761_253_4e-1));
+    r = _mm512_fmadd_ps(r, s, c(1.283_791_7e-1));
+    let small = _mm512_add_ps(c(1.0), _mm512_fmadd_ps(r, a, a));
+    let negative = _mm512_cmp_ps_mask::<_CMP_LT_OQ>(a, c(0.0));
+    let large = _mm512_mask_blend_ps(negative, _mm512_sub_ps(c(2.0), tail), tail);
+    let inner = _mm512_cmp_ps_mask::<_CMP_LE_OQ>(t, c(ERF_SPLIT));
+    let one_plus_erf = _mm512_mask_blend_ps(inner, large, small);
+    _mm512_mul_ps(_mm512_mul_ps(c(0.5), x), one_plus_erf)
 }
 
 multiversion! {
@@ -243,6 +303,29 @@ mod tests {
             // rounding of the result.
             let allowed = 3e-7 * want.abs() + 1.5e-8 * xd.abs();
             assert!(err <= allowed + 1e-30, "gelu({x}) error {err}");
+        }
+    }
+
+    #[test]
+    fn gelu_inplace_matches_f64_definition_and_scalar() {
+        // Odd length: full vectors and a masked tail on AVX-512 machines.
+        let xs: Vec<f32> = grid(-12.0, 12.0, 100_002).collect();
+        let mut got = xs.clone();
+        gelu_inplace(&mut got);
+        for (&x, &g) in xs.iter().zip(&got) {
+            let xd = x as f64;
+            let want = 0.5 * xd * (1.0 + libm::erf(xd / std::f64::consts::SQRT_2));
+            let allowed = 3e-7 * want.abs() + 1.5e-8 * xd.abs();
+            assert!(
+                (g as f64 - want).abs() <= allowed + 1e-30,
+                "gelu_inplace({x}) = {g}"
+            );
+            // Against the scalar version, within the sum of both error bounds.
+            let scalar = gelu(x) as f64;
+            assert!(
+                (g as f64 - scalar).abs() <= 2.0 * allowed + 1e-30,
+                "vs scalar at {x}"
+            );
         }
     }
 
