@@ -21,6 +21,9 @@ pub struct WeightMap {
     pub metadata: BTreeMap<String, String>,
 }
 
+/// The `safetensors` crate's cap on the header length.
+const MAX_HEADER_LEN: u64 = 100_000_000;
+
 impl WeightMap {
     /// Reads a safetensors file; F32, F16 and BF16 tensors are converted to f32.
     pub fn read_safetensors(path: &Path) -> Result<WeightMap> {
@@ -34,7 +37,10 @@ impl WeightMap {
     /// Parses safetensors bytes; `name` identifies the buffer in error messages, which also
     /// name the tensor and the header field at fault.
     pub fn from_safetensors_bytes(bytes: &[u8], name: &str) -> Result<WeightMap> {
-        validate_tensor_table(bytes, name)?;
+        Self::check_safetensors_table(bytes).map_err(|reason| Error::Safetensors {
+            file: name.to_string(),
+            reason,
+        })?;
         let bad = |e: safetensors::SafeTensorError| Error::Safetensors {
             file: name.to_string(),
             reason: e.to_string(),
@@ -54,94 +60,88 @@ impl WeightMap {
         }
         Ok(WeightMap { tensors, metadata })
     }
-}
 
-/// The `safetensors` crate's cap on the header length.
-const MAX_HEADER_LEN: u64 = 100_000_000;
-
-/// Checks the header's tensor table the way the `safetensors` crate does, but with errors
-/// naming the tensor and the field (the crate's do not): each entry well-formed with a
-/// known dtype, its byte span `data_offsets` as long as shape x dtype size (overflow
-/// checked) and inside the data, and the spans, in offset order, tiling the data from 0 to
-/// its end without gap or overlap. A header that is not a JSON object of a plausible size
-/// is left for the crate to report (its errors for those name the header).
-fn validate_tensor_table(bytes: &[u8], file: &str) -> Result<()> {
-    let bad = |reason: String| Error::Safetensors {
-        file: file.to_string(),
-        reason,
-    };
-    let Some((header, data_len)) = split_header(bytes) else {
-        return Ok(());
-    };
-    let Ok(table) = serde_json::from_slice::<BTreeMap<String, Value>>(header) else {
-        return Ok(());
-    };
-    let mut spans = Vec::with_capacity(table.len());
-    for (tensor, entry) in &table {
-        if tensor == "__metadata__" {
-            continue;
-        }
-        let dtype_name: String = header_field(entry, tensor, "dtype").map_err(bad)?;
-        let shape: Vec<usize> = header_field(entry, tensor, "shape").map_err(bad)?;
-        let (start, end): (usize, usize) =
-            header_field(entry, tensor, "data_offsets").map_err(bad)?;
-        let dtype = Dtype::deserialize(Value::String(dtype_name.clone()))
-            .map_err(|_| bad(format!("tensor `{tensor}`: unknown dtype {dtype_name:?}")))?;
-        if end < start {
-            return Err(bad(format!(
-                "tensor `{tensor}`: data_offsets [{start}, {end}] end before they start"
-            )));
-        }
-        if end > data_len {
-            return Err(bad(format!(
-                "tensor `{tensor}`: data_offsets [{start}, {end}] reach past the {data_len} \
-                 bytes of tensor data"
-            )));
-        }
-        let bits = element_count(&shape).and_then(|n| n.checked_mul(dtype.bitsize()));
-        let Some(bits) = bits else {
-            return Err(bad(format!(
-                "tensor `{tensor}`: shape {shape:?} of {dtype:?} overflows"
-            )));
+    /// Checks the tensor table in the header of the safetensors file held in `bytes` as the
+    /// `safetensors` crate does, but returns a reason naming the tensor and the field (the
+    /// crate's errors do not), so every reader of safetensors calls it before the crate: each
+    /// entry well-formed with a known dtype, its byte span `data_offsets` as long as shape x
+    /// dtype size (overflow-checked, whole bytes) and inside the data, and the spans, in offset
+    /// order, tiling the data from 0 to its end without gap or overlap. A header that is not a
+    /// JSON object of a plausible length passes, for the crate to report (its errors for
+    /// those name the header).
+    pub fn check_safetensors_table(bytes: &[u8]) -> std::result::Result<(), String> {
+        let Some((header, data_len)) = split_header(bytes) else {
+            return Ok(());
         };
-        if bits % 8 != 0 || bits / 8 != end - start {
-            let size = if bits % 8 == 0 {
-                format!("{} bytes", bits / 8)
-            } else {
-                format!("{bits} bits, not a whole number of bytes")
+        let Ok(table) = serde_json::from_slice::<BTreeMap<String, Value>>(header) else {
+            return Ok(());
+        };
+        let mut spans = Vec::with_capacity(table.len());
+        for (tensor, entry) in &table {
+            if tensor == "__metadata__" {
+                continue;
+            }
+            let dtype_name: String = header_field(entry, tensor, "dtype")?;
+            let shape: Vec<usize> = header_field(entry, tensor, "shape")?;
+            let (start, end): (usize, usize) = header_field(entry, tensor, "data_offsets")?;
+            let dtype = Dtype::deserialize(Value::String(dtype_name.clone()))
+                .map_err(|_| format!("tensor `{tensor}`: unknown dtype {dtype_name:?}"))?;
+            if end < start {
+                return Err(format!(
+                    "tensor `{tensor}`: data_offsets [{start}, {end}] end before they start"
+                ));
+            }
+            if end > data_len {
+                return Err(format!(
+                    "tensor `{tensor}`: data_offsets [{start}, {end}] reach past the {data_len} \
+                 bytes of tensor data"
+                ));
+            }
+            let bits = element_count(&shape).and_then(|n| n.checked_mul(dtype.bitsize()));
+            let Some(bits) = bits else {
+                return Err(format!(
+                    "tensor `{tensor}`: shape {shape:?} of {dtype:?} overflows"
+                ));
             };
-            return Err(bad(format!(
-                "tensor `{tensor}`: shape {shape:?} of {dtype:?} is {size}, but data_offsets \
+            if bits % 8 != 0 || bits / 8 != end - start {
+                let size = if bits % 8 == 0 {
+                    format!("{} bytes", bits / 8)
+                } else {
+                    format!("{bits} bits, not a whole number of bytes")
+                };
+                return Err(format!(
+                    "tensor `{tensor}`: shape {shape:?} of {dtype:?} is {size}, but data_offsets \
                  [{start}, {end}] hold {} bytes",
-                end - start
-            )));
+                    end - start
+                ));
+            }
+            spans.push((start, end, tensor.as_str()));
         }
-        spans.push((start, end, tensor.as_str()));
-    }
-    spans.sort();
-    let mut covered = 0;
-    let mut previous: Option<&str> = None;
-    for &(start, end, tensor) in &spans {
-        if start != covered {
-            let problem = match previous {
-                None => "do not start at 0 (the first tensor's data must)".to_string(),
-                Some(p) if start < covered => format!("overlap `{p}`, which ends at {covered}"),
-                Some(p) => format!("leave a gap after `{p}`, which ends at {covered}"),
-            };
-            return Err(bad(format!(
-                "tensor `{tensor}`: data_offsets [{start}, {end}] {problem}"
-            )));
+        spans.sort();
+        let mut covered = 0;
+        let mut previous: Option<&str> = None;
+        for &(start, end, tensor) in &spans {
+            if start != covered {
+                let problem = match previous {
+                    None => "do not start at 0 (the first tensor's data must)".to_string(),
+                    Some(p) if start < covered => format!("overlap `{p}`, which ends at {covered}"),
+                    Some(p) => format!("leave a gap after `{p}`, which ends at {covered}"),
+                };
+                return Err(format!(
+                    "tensor `{tensor}`: data_offsets [{start}, {end}] {problem}"
+                ));
+            }
+            covered = end;
+            previous = Some(tensor);
         }
-        covered = end;
-        previous = Some(tensor);
-    }
-    if covered != data_len {
-        return Err(bad(format!(
-            "the tensors' data_offsets end at {covered}, but the file has {data_len} bytes of \
+        if covered != data_len {
+            return Err(format!(
+                "the tensors' data_offsets end at {covered}, but the file has {data_len} bytes of \
              tensor data"
-        )));
+            ));
+        }
+        Ok(())
     }
-    Ok(())
 }
 
 /// Field `key` of the table entry of `tensor`, or the reason it is missing or malformed.
