@@ -108,7 +108,7 @@ fn second_sigint_exits_at_once_without_temporaries() {
         &["--preview", "--format", "exr,npy"],
     ));
     run.next_frame_line().expect("a first frame line");
-    run.interrupt_twice();
+    run.interrupt_twice("INT");
     let output = run.finish();
     assert_eq!(
         output.status.code(),

@@ -6,12 +6,14 @@
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
+use dcomplete_io::mcap::McapLog;
+use dcomplete_io::ros::{self, Wire};
 use serde_json::Value;
 
 mod common;
 use common::faults::{
-    assert_consistent_tree, assert_nothing_partial, assert_resume_redoes_only_the_rest,
-    dcomplete_command, last_stderr_line, stems, Running,
+    assert_consistent_tree, assert_no_temporaries, assert_nothing_partial,
+    assert_resume_redoes_only_the_rest, dcomplete_command, last_stderr_line, stems, Running,
 };
 use common::{repo, tiny_model};
 
@@ -47,15 +49,31 @@ fn replay_command(out: &Path, extra: &[&str]) -> Command {
     cmd
 }
 
+/// The stamps of the depth images in an `--out-mcap` file, in log order.
+fn out_mcap_stems(path: &Path) -> Vec<String> {
+    let log = McapLog::open(path).unwrap_or_else(|e| panic!("--out-mcap unreadable: {e}"));
+    log.messages("/dcomplete/depth")
+        .unwrap()
+        .iter()
+        .map(|m| {
+            let image = ros::decode_image_msg(&m.data, Wire::Cdr).unwrap();
+            image.header.stamp_ns.to_string()
+        })
+        .collect()
+}
+
 /// One SIGINT once a frame is recorded: the frame in flight finishes, none starts, exit 130
 /// with ` (interrupted)`, the tree holds exactly the recorded frames (complete, no
-/// temporaries, a prefix of the log without gaps), and `--skip-existing` does the rest.
+/// temporaries, a prefix of the log without gaps), `--out-mcap` is complete with those
+/// frames, and `--skip-existing` does the rest.
 #[test]
 fn first_sigint_finishes_the_frame_in_flight_and_resume_completes() {
     let all = sample_stems();
     let root = tempfile::tempdir().unwrap();
     let out = root.path().join("out");
-    let mut run = Running::spawn(replay_command(&out, &[]));
+    let out_mcap = root.path().join("mcap/depth.mcap");
+    let out_mcap_arg = ["--out-mcap", out_mcap.to_str().unwrap()];
+    let mut run = Running::spawn(replay_command(&out, &out_mcap_arg));
     let first = run.wait_for_ok_line(&out);
     assert_eq!(first["stem"], all[0].as_str());
     run.signal("INT");
@@ -82,23 +100,34 @@ fn first_sigint_finishes_the_frame_in_flight_and_resume_completes() {
         .map(|l| serde_json::from_str(l).unwrap())
         .collect();
     assert_eq!(stems(&printed), all[..k]);
+    assert_eq!(out_mcap_stems(&out_mcap), all[..k]);
+    assert_no_temporaries(&root.path().join("mcap"));
     let resume = replay_command(&out, &["--skip-existing"]);
     assert_resume_redoes_only_the_rest(resume, &out, &all);
 }
 
-/// Two SIGINTs with several files per frame (two depth formats, preview, points CSV): exit
+/// SIGINT then SIGTERM with several files per frame (two depth formats, preview, points CSV,
+/// --out-mcap): exit
 /// 130 at once, no temporaries, whatever is under a final name is complete and every ok
 /// line has its files; `--skip-existing` then redoes exactly the frames without an ok line
 /// (also those whose files made it to disk after the last frames.jsonl rewrite).
 #[test]
-fn second_sigint_exits_at_once_without_temporaries_and_resume_completes() {
+fn second_signal_exits_at_once_without_temporaries_and_resume_completes() {
     let all = sample_stems();
     let root = tempfile::tempdir().unwrap();
     let out = root.path().join("out");
-    let extra = ["--format", "exr,npy", "--preview", "--save-points"];
+    let out_mcap = root.path().join("mcap/depth.mcap");
+    let extra = [
+        "--format",
+        "exr,npy",
+        "--preview",
+        "--save-points",
+        "--out-mcap",
+        out_mcap.to_str().unwrap(),
+    ];
     let mut run = Running::spawn(replay_command(&out, &extra));
     run.wait_for_ok_line(&out);
-    run.interrupt_twice();
+    run.interrupt_twice("TERM");
     let output = run.finish();
     assert_eq!(
         output.status.code(),
@@ -107,7 +136,15 @@ fn second_sigint_exits_at_once_without_temporaries_and_resume_completes() {
         String::from_utf8_lossy(&output.stderr)
     );
     assert_nothing_partial(&out);
+    // The --out-mcap file is written whole at the end of a run, so it is absent (or, had
+    // the run ended first, complete).
+    assert_no_temporaries(&root.path().join("mcap"));
+    if out_mcap.exists() {
+        out_mcap_stems(&out_mcap);
+    }
     let mut resume = extra.to_vec();
     resume.push("--skip-existing");
     assert_resume_redoes_only_the_rest(replay_command(&out, &resume), &out, &all);
+    // Skipped frames reach it from their EXRs.
+    assert_eq!(out_mcap_stems(&out_mcap), all);
 }

@@ -257,12 +257,12 @@ impl Running {
         assert!(status.success(), "kill -{name} failed");
     }
 
-    /// Sends SIGINT twice, the second after the handler has taken the first (two pending
-    /// SIGINTs may be delivered as one).
-    pub fn interrupt_twice(&self) {
+    /// Sends SIGINT, then the signal `second` (`INT` or `TERM`) once the handler has taken
+    /// the first (two pending SIGINTs may be delivered as one).
+    pub fn interrupt_twice(&self, second: &str) {
         self.signal("INT");
         std::thread::sleep(Duration::from_millis(100));
-        self.signal("INT");
+        self.signal(second);
     }
 
     /// Drains the output and waits, failing the test if the process hangs.
