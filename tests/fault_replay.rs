@@ -106,11 +106,11 @@ fn first_sigint_finishes_the_frame_in_flight_and_resume_completes() {
     assert_resume_redoes_only_the_rest(resume, &out, &all);
 }
 
-/// SIGINT then SIGTERM with several files per frame (two depth formats, preview, points CSV,
-/// --out-mcap): exit
-/// 130 at once, no temporaries, whatever is under a final name is complete and every ok
-/// line has its files; `--skip-existing` then redoes exactly the frames without an ok line
-/// (also those whose files made it to disk after the last frames.jsonl rewrite).
+/// SIGINT then SIGTERM with several files per frame (two depth formats, preview, points
+/// CSV) and `--out-mcap`: exit 130 at once, no temporaries, whatever is under a final name
+/// is complete and every ok line has its files; `--skip-existing` then redoes exactly the
+/// frames without an ok line (also those whose files made it to disk after the last
+/// frames.jsonl rewrite) and writes the whole `--out-mcap`.
 #[test]
 fn second_signal_exits_at_once_without_temporaries_and_resume_completes() {
     let all = sample_stems();
