@@ -118,6 +118,23 @@ fn safetensors_shape_of_10_to_the_12_elements() {
 }
 
 #[test]
+fn safetensors_shape_through_the_model_loader_names_the_tensor() {
+    // `--model` goes through dcomplete-checkpoint, which must give the same named error.
+    let header = r#"{"w":{"dtype":"F32","shape":[1000000,1000000],"data_offsets":[0,16]}}"#;
+    let (_dir, path) = crafted_file(
+        "crafted.safetensors",
+        &safetensors_bytes(header.len() as u64, header, &[0; 16]),
+    );
+    let e = bounded("checkpoint safetensors", || {
+        dcomplete_checkpoint::load_checkpoint(&path)
+            .map(|_| ())
+            .expect_err("crafted safetensors must be rejected")
+            .to_string()
+    });
+    assert_names(&e, &["crafted.safetensors", "`w`", "shape", "data_offsets"]);
+}
+
+#[test]
 fn safetensors_offsets_past_the_end_of_the_file() {
     let header = r#"{"w":{"dtype":"F32","shape":[250000000000],"data_offsets":[0,1000000000000]}}"#;
     let e = safetensors_error(&safetensors_bytes(header.len() as u64, header, &[0; 16]));

@@ -11,6 +11,9 @@ use crate::Error;
 
 /// Decodes a safetensors file held in `bytes` (`path` names it in errors).
 pub(crate) fn read(bytes: &[u8], path: &Path) -> Result<RawWeights, Error> {
+    // Our own table check first: its errors name the tensor and the field.
+    dcomplete_net::WeightMap::check_safetensors_table(bytes)
+        .map_err(|r| Error::format(path, format!("not a valid safetensors file: {r}")))?;
     let st = SafeTensors::deserialize(bytes)
         .map_err(|e| Error::format(path, format!("not a valid safetensors file: {e}")))?;
     let (_, header) = SafeTensors::read_metadata(bytes)

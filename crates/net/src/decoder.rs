@@ -229,7 +229,7 @@ impl Decoder {
         let (h_in, w_in) = (hp * self.patch, wp * self.patch);
         let mut logits = trace.timed(Phase::Head, || {
             let up = upsample_planes(&conv1, h_in, w_in);
-            let mut logits = Buf::zeroed(h_in * w_in);
+            let mut logits = Buf::overwritten(h_in * w_in);
             let dst = SharedOut(logits.as_mut_ptr());
             // output_conv2.0 + ReLU + output_conv2.2 per pixel band, so the F_h-channel
             // full-resolution map never exists.

@@ -25,6 +25,9 @@ struct Block {
     ls2: Vec<f32>,
 }
 
+/// A positional embedding resampled to a `(hp, wp)` patch grid.
+type PosCache = (usize, usize, Arc<Vec<f32>>);
+
 /// Patch embedding, class token, positional embedding, blocks `0..=l_3` and the final norm.
 pub(crate) struct Encoder {
     patch: PatchEmbed,
@@ -34,7 +37,7 @@ pub(crate) struct Encoder {
     /// The positional embedding resampled to the last grid seen (`hp`, `wp`): a video or an
     /// image folder repeats one size, and the f64 bicubic resampling costs as much as the
     /// patch embedding itself.
-    pos_cache: Mutex<Option<(usize, usize, Arc<Vec<f32>>)>>,
+    pos_cache: Mutex<Option<PosCache>>,
     blocks: Vec<Block>,
     norm: LayerNorm,
     heads: usize,
@@ -120,10 +123,10 @@ impl Encoder {
         trace.emit("encoder.embed", &[1, t, d], &z);
         let m = self.blocks[0].fc1.out_dim();
         let mut buf = Buffers {
-            normed: Buf::zeroed(t * d),
-            qkv: Buf::zeroed(t * 3 * d),
-            heads: Buf::zeroed(t * d),
-            hidden: Buf::zeroed(t * m),
+            normed: Buf::overwritten(t * d),
+            qkv: Buf::overwritten(t * 3 * d),
+            heads: Buf::overwritten(t * d),
+            hidden: Buf::overwritten(t * m),
         };
         let mut features: [Buf; 4] = Default::default();
         let mut next = 0;

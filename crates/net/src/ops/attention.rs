@@ -34,7 +34,7 @@ fn attention_blocked(qkv: &[f32], t: usize, d: usize, heads: usize, out: &mut [f
     // Per head and key block: K (`nk x dh`) then V^T (`dh x nk`), as packed left operands.
     let half = |k0: usize| packed_a_len(bk.min(t - k0), dh).max(packed_a_len(dh, bk.min(t - k0)));
     let head_len: usize = (0..t).step_by(bk).map(|k0| 2 * half(k0)).sum();
-    let mut packed = Buf::zeroed(heads * head_len);
+    let mut packed = Buf::overwritten(heads * head_len);
     packed
         .par_chunks_mut(head_len)
         .enumerate()
@@ -293,7 +293,8 @@ mod tests {
     fn softmax_paths_agree() {
         // Two key blocks of 7 rows, peaked scores, a first block from the initial state.
         let scores: Vec<f32> = random(2 * 7 * NR, 21).iter().map(|v| 30.0 * v).collect();
-        let run = |f: fn(&mut [f32], &mut [f32], &mut [f32], &mut [f32])| {
+        type Softmax = fn(&mut [f32], &mut [f32], &mut [f32], &mut [f32]);
+        let run = |f: Softmax| {
             let (mut max, mut sum, mut rescale) = ([f32::NEG_INFINITY; NR], [0.0; NR], [0.0; NR]);
             let mut tile = scores.clone();
             let mut seen = Vec::new();

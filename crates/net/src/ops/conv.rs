@@ -111,7 +111,7 @@ impl Conv2d {
     /// Convolves `x`, optionally applying ReLU to the input on the fly.
     pub fn forward(&self, x: &Planes, relu_input: bool) -> Planes {
         let (oh, ow) = self.out_size(x.h, x.w);
-        let mut out = Buf::zeroed(self.cout * oh * ow);
+        let mut out = Buf::overwritten(self.cout * oh * ow);
         self.forward_into(x, relu_input, &mut out, false);
         Planes::new(self.cout, oh, ow, out)
     }
@@ -167,7 +167,7 @@ impl Conv2d {
     /// to planes `[C_out, n]`.
     pub fn forward_tokens(&self, tokens: &[f32], n: usize) -> Buf {
         assert_eq!(self.k, 1, "token projection is a 1x1 convolution");
-        let mut out = Buf::zeroed(self.cout * n);
+        let mut out = Buf::overwritten(self.cout * n);
         self.weight.band_gemm(
             n,
             self.bias.as_deref(),
@@ -301,7 +301,7 @@ impl ConvTranspose {
         let taps = self.taps.forward(x, false);
         let hw = x.h * x.w;
         let (oh, ow) = (x.h * k, x.w * k);
-        let mut out = Buf::zeroed(self.bias.len() * oh * ow);
+        let mut out = Buf::overwritten(self.bias.len() * oh * ow);
         out.par_chunks_mut(oh * ow)
             .enumerate()
             .for_each(|(o, plane)| {

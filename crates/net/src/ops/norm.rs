@@ -23,25 +23,30 @@ impl LayerNorm {
         out.par_chunks_mut(d * ROWS_PER_TASK)
             .zip(x.par_chunks(d * ROWS_PER_TASK))
             .for_each(|(out, x)| {
-                for (o, row) in out.chunks_exact_mut(d).zip(x.chunks_exact(d)) {
-                    self.row(row, o);
-                }
+                normalize_rows(x, &self.weight, &self.bias, out);
             });
     }
+}
 
-    fn row(&self, x: &[f32], out: &mut [f32]) {
-        let n = x.len() as f32;
-        let mean = lane_sum(x.iter().copied()) / n;
-        let var = lane_sum(x.iter().map(|&v| (v - mean) * (v - mean))) / n;
-        let inv = 1.0 / (var + LN_EPS).sqrt();
-        for (((o, &v), &w), &b) in out.iter_mut().zip(x).zip(&self.weight).zip(&self.bias) {
-            *o = (v - mean) * inv * w + b;
+super::math::multiversion! {
+    /// LayerNorm of each row of `x` (width `weight.len()`) into `out`. The same operations
+    /// in the same order at every vector width, so the AVX-512 build is bit-identical.
+    fn normalize_rows(x: &[f32], weight: &[f32], bias: &[f32], out: &mut [f32]) {
+        let n = weight.len() as f32;
+        for (out, x) in out.chunks_exact_mut(weight.len()).zip(x.chunks_exact(weight.len())) {
+            let mean = lane_sum(x.iter().copied()) / n;
+            let var = lane_sum(x.iter().map(|&v| (v - mean) * (v - mean))) / n;
+            let inv = 1.0 / (var + LN_EPS).sqrt();
+            for (((o, &v), &w), &b) in out.iter_mut().zip(x).zip(weight).zip(bias) {
+                *o = (v - mean) * inv * w + b;
+            }
         }
     }
 }
 
 /// Sum with 16 independent partial sums: vectorises and halves the rounding error growth
 /// of a single running sum.
+#[inline(always)]
 fn lane_sum(values: impl Iterator<Item = f32>) -> f32 {
     let mut lanes = [0.0f32; 16];
     for (i, v) in values.enumerate() {

@@ -21,28 +21,52 @@ pub(crate) struct Buf(Vec<f32>);
 impl Buf {
     /// `len` zeros, reusing a cached buffer of a fitting capacity when there is one.
     pub fn zeroed(len: usize) -> Buf {
-        if len >= MIN_CACHED {
-            let reused = FREE.lock().ok().and_then(|mut free| {
-                let best = free
-                    .iter()
-                    .enumerate()
-                    .filter(|(_, v)| v.capacity() >= len && v.capacity() <= 2 * len)
-                    .min_by_key(|(_, v)| v.capacity())
-                    .map(|(i, _)| i)?;
-                Some(free.swap_remove(best))
-            });
-            if let Some(mut v) = reused {
+        match Self::recycled(len) {
+            Some(mut v) => {
                 v.clear();
                 v.resize(len, 0.0);
-                return Buf(v);
+                Buf(v)
             }
+            None => Buf(vec![0.0; len]),
         }
-        Buf(vec![0.0; len])
+    }
+
+    /// `len` values for a caller that overwrites all of them (or never reads the rest): a
+    /// recycled buffer keeps its stale contents instead of being cleared, which saves a
+    /// memset of every activation per forward pass; fresh storage is zeroed.
+    pub fn overwritten(len: usize) -> Buf {
+        match Self::recycled(len) {
+            Some(mut v) => {
+                if v.len() >= len {
+                    v.truncate(len);
+                } else {
+                    v.resize(len, 0.0);
+                }
+                Buf(v)
+            }
+            None => Buf(vec![0.0; len]),
+        }
+    }
+
+    /// A cached buffer of a fitting capacity, contents as left by its last user.
+    fn recycled(len: usize) -> Option<Vec<f32>> {
+        if len < MIN_CACHED {
+            return None;
+        }
+        FREE.lock().ok().and_then(|mut free| {
+            let best = free
+                .iter()
+                .enumerate()
+                .filter(|(_, v)| v.capacity() >= len && v.capacity() <= 2 * len)
+                .min_by_key(|(_, v)| v.capacity())
+                .map(|(i, _)| i)?;
+            Some(free.swap_remove(best))
+        })
     }
 
     /// A copy of `data`.
     pub fn copy_of(data: &[f32]) -> Buf {
-        let mut b = Buf::zeroed(data.len());
+        let mut b = Buf::overwritten(data.len());
         b.copy_from_slice(data);
         b
     }
@@ -109,5 +133,22 @@ mod tests {
         assert_eq!(c, b);
         assert_eq!(c.into_vec().len(), n - 5);
         assert_eq!(Buf::zeroed(3).len(), 3);
+    }
+
+    #[test]
+    fn overwritten_buffers_have_the_requested_length_whatever_was_cached() {
+        // Other tests share the cache, so only lengths and fresh zeros are asserted.
+        for n in [MIN_CACHED + 11, MIN_CACHED + 3, 5] {
+            let mut a = Buf::overwritten(n);
+            assert_eq!(a.len(), n);
+            a.iter_mut().for_each(|v| *v = 4.0);
+        }
+        assert_eq!(
+            &Buf::overwritten(7)[..],
+            &[0.0; 7],
+            "small buffers are always fresh"
+        );
+        let grown = Buf::overwritten(2 * MIN_CACHED);
+        assert_eq!(grown.len(), 2 * MIN_CACHED);
     }
 }

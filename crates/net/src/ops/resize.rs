@@ -82,7 +82,7 @@ fn resize_plane(src: &[f32], w: usize, ty: &[LinearTap], tx: &[LinearTap], out: 
 /// [`upsample_bilinear_align_corners`] of every plane, parallel over planes.
 pub(crate) fn upsample_planes(x: &Planes, out_h: usize, out_w: usize) -> Planes {
     let (ty, tx) = (linear_taps(x.h, out_h), linear_taps(x.w, out_w));
-    let mut out = Buf::zeroed(x.c * out_h * out_w);
+    let mut out = Buf::overwritten(x.c * out_h * out_w);
     out.par_chunks_mut(out_h * out_w)
         .zip(x.data.par_chunks(x.h * x.w))
         .for_each(|(dst, src)| resize_plane(src, x.w, &ty, &tx, dst));
