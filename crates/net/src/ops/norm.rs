@@ -28,18 +28,76 @@ impl LayerNorm {
     }
 }
 
-super::math::multiversion! {
-    /// LayerNorm of each row of `x` (width `weight.len()`) into `out`. The same operations
-    /// in the same order at every vector width, so the AVX-512 build is bit-identical.
-    fn normalize_rows(x: &[f32], weight: &[f32], bias: &[f32], out: &mut [f32]) {
-        let n = weight.len() as f32;
-        for (out, x) in out.chunks_exact_mut(weight.len()).zip(x.chunks_exact(weight.len())) {
-            let mean = lane_sum(x.iter().copied()) / n;
-            let var = lane_sum(x.iter().map(|&v| (v - mean) * (v - mean))) / n;
-            let inv = 1.0 / (var + LN_EPS).sqrt();
-            for (((o, &v), &w), &b) in out.iter_mut().zip(x).zip(weight).zip(bias) {
-                *o = (v - mean) * inv * w + b;
-            }
+/// LayerNorm of each row of `x` (width `weight.len()`) into `out`.
+fn normalize_rows(x: &[f32], weight: &[f32], bias: &[f32], out: &mut [f32]) {
+    let d = weight.len();
+    assert!(
+        bias.len() == d && x.len() == out.len() && x.len().is_multiple_of(d),
+        "LayerNorm shapes"
+    );
+    #[cfg(target_arch = "x86_64")]
+    if d.is_multiple_of(16) && std::arch::is_x86_feature_detected!("avx512f") {
+        // SAFETY: AVX-512F is present; the shapes are checked above.
+        return unsafe { normalize_rows_avx512(x, weight, bias, out) };
+    }
+    normalize_rows_portable(x, weight, bias, out)
+}
+
+/// [`normalize_rows`] in plain Rust.
+fn normalize_rows_portable(x: &[f32], weight: &[f32], bias: &[f32], out: &mut [f32]) {
+    let d = weight.len();
+    for (out, x) in out.chunks_exact_mut(d).zip(x.chunks_exact(d)) {
+        let n = d as f32;
+        let mean = lane_sum(x.iter().copied()) / n;
+        let var = lane_sum(x.iter().map(|&v| (v - mean) * (v - mean))) / n;
+        let inv = 1.0 / (var + LN_EPS).sqrt();
+        for (((o, &v), &w), &b) in out.iter_mut().zip(x).zip(weight).zip(bias) {
+            *o = (v - mean) * inv * w + b;
+        }
+    }
+}
+
+/// [`normalize_rows`] for widths that are whole vectors: one vector register is exactly
+/// [`lane_sum`]'s 16 partial sums, and each value goes through the same operations in the
+/// same order (no FMA), so the result is bit-identical to the portable loop.
+///
+/// # Safety
+/// AVX-512F must be present; `weight.len()` is a multiple of 16 and divides `x.len()`,
+/// `bias.len() == weight.len()`, `out.len() == x.len()`.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+unsafe fn normalize_rows_avx512(x: &[f32], weight: &[f32], bias: &[f32], out: &mut [f32]) {
+    use std::arch::x86_64::*;
+    let d = weight.len();
+    let n = d as f32;
+    let lanes_sum = |v: __m512| {
+        let mut l = [0.0f32; 16];
+        _mm512_storeu_ps(l.as_mut_ptr(), v);
+        l.iter().sum::<f32>()
+    };
+    for (o, x) in out.chunks_exact_mut(d).zip(x.chunks_exact(d)) {
+        let (xp, op) = (x.as_ptr(), o.as_mut_ptr());
+        let mut acc = _mm512_setzero_ps();
+        for k in (0..d).step_by(16) {
+            acc = _mm512_add_ps(acc, _mm512_loadu_ps(xp.add(k)));
+        }
+        let mean = _mm512_set1_ps(lanes_sum(acc) / n);
+        let mut acc = _mm512_setzero_ps();
+        for k in (0..d).step_by(16) {
+            let c = _mm512_sub_ps(_mm512_loadu_ps(xp.add(k)), mean);
+            acc = _mm512_add_ps(acc, _mm512_mul_ps(c, c));
+        }
+        let inv = _mm512_set1_ps(1.0 / (lanes_sum(acc) / n + LN_EPS).sqrt());
+        for k in (0..d).step_by(16) {
+            let c = _mm512_sub_ps(_mm512_loadu_ps(xp.add(k)), mean);
+            let scaled = _mm512_mul_ps(
+                _mm512_mul_ps(c, inv),
+                _mm512_loadu_ps(weight.as_ptr().add(k)),
+            );
+            _mm512_storeu_ps(
+                op.add(k),
+                _mm512_add_ps(scaled, _mm512_loadu_ps(bias.as_ptr().add(k))),
+            );
         }
     }
 }
@@ -82,6 +140,28 @@ mod tests {
             }
         }
         assert_close(&out, &expected, 2e-6, "layer_norm");
+    }
+
+    #[test]
+    fn vector_path_is_bit_identical_to_the_portable_loop() {
+        for d in [16, 48, 384] {
+            let rows = 9;
+            let x: Vec<f32> = random(rows * d, d as u64)
+                .iter()
+                .map(|v| 3.0 * v + 0.5)
+                .collect();
+            let (w, b) = (random(d, 1), random(d, 2));
+            let mut want = vec![0.0; rows * d];
+            normalize_rows_portable(&x, &w, &b, &mut want);
+            let mut got = vec![0.0; rows * d];
+            normalize_rows(&x, &w, &b, &mut got);
+            assert!(
+                got.iter()
+                    .zip(&want)
+                    .all(|(a, e)| a.to_bits() == e.to_bits()),
+                "LayerNorm d={d}: vector and portable paths differ"
+            );
+        }
     }
 
     #[test]
