@@ -118,19 +118,24 @@ def bench_pytorch(a, w, h):
     return f"pytorch {torch.__version__}", times, counter.get_total_flops()
 
 
+def onnx_session(path, threads):
+    import onnxruntime as ort
+    opts = ort.SessionOptions()
+    opts.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_ALL
+    opts.intra_op_num_threads = threads
+    opts.inter_op_num_threads = 1
+    opts.execution_mode = ort.ExecutionMode.ORT_SEQUENTIAL
+    return ort, ort.InferenceSession(path, opts, providers=["CPUExecutionProvider"])
+
+
 def bench_onnxruntime(a, w, h):
+    import numpy as np
     with tempfile.TemporaryDirectory() as tmp:
-        path = os.path.join(tmp, "model.onnx")
-        subprocess.run([sys.executable, __file__, "--model", a.model, "--size", a.size,
-                        "--export-onnx", path], check=True, stderr=subprocess.DEVNULL)
-        import numpy as np
-        import onnxruntime as ort
-        opts = ort.SessionOptions()
-        opts.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_ALL
-        opts.intra_op_num_threads = a.threads
-        opts.inter_op_num_threads = 1
-        opts.execution_mode = ort.ExecutionMode.ORT_SEQUENTIAL
-        sess = ort.InferenceSession(path, opts, providers=["CPUExecutionProvider"])
+        path = a.onnx or os.path.join(tmp, "model.onnx")
+        if not os.path.exists(path):
+            subprocess.run([sys.executable, __file__, "--model", a.model, "--size", a.size,
+                            "--export-onnx", path], check=True, stderr=subprocess.DEVNULL)
+        ort, sess = onnx_session(path, a.threads)
     inp = sess.get_inputs()[0]
     x = np.random.default_rng(0).standard_normal((1, inp.shape[1], h, w), dtype=np.float32)
     times = time_runs(lambda: sess.run(None, {inp.name: x}), a.warmup, a.runs)
@@ -145,6 +150,8 @@ def main():
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--runs", type=int, default=5)
     ap.add_argument("--warmup", type=int, default=1)
+    ap.add_argument("--onnx", metavar="PATH",
+                    help="ONNX export to reuse (written there first if missing; it fixes the size)")
     ap.add_argument("--export-onnx", metavar="PATH", help=argparse.SUPPRESS)
     a = ap.parse_args()
     if a.engine == "pytorch" or a.export_onnx:
