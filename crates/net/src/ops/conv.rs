@@ -8,6 +8,8 @@ use super::gemm::{
     gemm_packed, gemm_packed_raw, pack_a, pack_b, packed_a_len, packed_b_len, MatRef, NR,
 };
 use super::scratch::with_scratch;
+#[cfg(target_arch = "x86_64")]
+use super::winograd::Winograd;
 use super::{Buf, Epilogue, Linear, Planes, SharedOut};
 
 /// Output pixels per parallel band (a multiple of the micro-tile width).
@@ -68,9 +70,17 @@ impl PackedWeight {
     }
 }
 
+/// How a [`Conv2d`] computes: a GEMM over im2col (or over the input itself for 1x1), or
+/// Winograd F(2x2, 3x3) for 3x3 stride 1 padding 1 where the CPU has AVX-512.
+enum Method {
+    Gemm(PackedWeight),
+    #[cfg(target_arch = "x86_64")]
+    Winograd(Winograd),
+}
+
 /// A Conv2d (cross-correlation) with square kernel; checkpoint weight `[C_out, C_in, k, k]`.
 pub(crate) struct Conv2d {
-    weight: PackedWeight,
+    method: Method,
     bias: Option<Vec<f32>>,
     pub cin: usize,
     pub cout: usize,
@@ -80,7 +90,7 @@ pub(crate) struct Conv2d {
 }
 
 impl Conv2d {
-    /// Packs the checkpoint weight.
+    /// Packs (or for Winograd, transforms) the checkpoint weight.
     pub fn new(
         weight: &[f32],
         bias: Option<Vec<f32>>,
@@ -90,9 +100,41 @@ impl Conv2d {
         stride: usize,
         pad: usize,
     ) -> Self {
-        let weight = PackedWeight::new(weight, cout, cin * k * k);
+        #[cfg(target_arch = "x86_64")]
+        if (k, stride, pad) == (3, 1, 1) && Winograd::available() {
+            let method = Method::Winograd(Winograd::new(weight, cin, cout));
+            return Conv2d::with_method(method, bias, cin, cout, k, stride, pad);
+        }
+        let method = Method::Gemm(PackedWeight::new(weight, cout, cin * k * k));
+        Conv2d::with_method(method, bias, cin, cout, k, stride, pad)
+    }
+
+    /// [`Conv2d::new`] on the GEMM path whatever the geometry and CPU, for comparisons.
+    #[cfg(test)]
+    fn gemm_only(
+        weight: &[f32],
+        bias: Option<Vec<f32>>,
+        cin: usize,
+        cout: usize,
+        k: usize,
+        stride: usize,
+        pad: usize,
+    ) -> Self {
+        let method = Method::Gemm(PackedWeight::new(weight, cout, cin * k * k));
+        Conv2d::with_method(method, bias, cin, cout, k, stride, pad)
+    }
+
+    fn with_method(
+        method: Method,
+        bias: Option<Vec<f32>>,
+        cin: usize,
+        cout: usize,
+        k: usize,
+        stride: usize,
+        pad: usize,
+    ) -> Self {
         Conv2d {
-            weight,
+            method,
             bias,
             cin,
             cout,
@@ -121,20 +163,35 @@ impl Conv2d {
     pub fn forward_into(&self, x: &Planes, relu_input: bool, out: &mut [f32], accumulate: bool) {
         assert_eq!(x.c, self.cin, "conv input channels");
         let (oh, ow) = self.out_size(x.h, x.w);
+        assert_eq!(out.len(), self.cout * oh * ow, "conv output size");
         let bias = self.bias.as_deref();
+        let weight = match &self.method {
+            Method::Gemm(weight) => weight,
+            #[cfg(target_arch = "x86_64")]
+            Method::Winograd(wg) => {
+                let dst = SharedOut(out.as_mut_ptr());
+                return winograd_bands(x, |ty0, ty1| {
+                    // SAFETY: AVX-512F was detected when `wg` was built; the band writes
+                    // rows [2 ty0, 2 ty1) of each output plane, inside `out` (size checked
+                    // above) and disjoint from every other band's.
+                    unsafe {
+                        let at = dst.get().add(2 * ty0 * ow);
+                        wg.band(x, relu_input, ty0, ty1, bias, at, oh * ow, accumulate)
+                    }
+                });
+            }
+        };
         if self.k == 1 && self.stride == 1 && self.pad == 0 && !relu_input {
             // A 1x1 convolution is a plain GEMM on the input planes.
             let hw = x.h * x.w;
-            self.weight
-                .band_gemm(hw, bias, out, accumulate, |c0, cols, packed| {
-                    pack_b(MatRef::rows(&x.data[c0..], hw), self.cin, cols, packed)
-                });
+            weight.band_gemm(hw, bias, out, accumulate, |c0, cols, packed| {
+                pack_b(MatRef::rows(&x.data[c0..], hw), self.cin, cols, packed)
+            });
             return;
         }
-        self.weight
-            .band_gemm(oh * ow, bias, out, accumulate, |c0, cols, packed| {
-                self.im2col_packed(x, relu_input, ow, c0, cols, packed)
-            });
+        weight.band_gemm(oh * ow, bias, out, accumulate, |c0, cols, packed| {
+            self.im2col_packed(x, relu_input, ow, c0, cols, packed)
+        });
     }
 
     /// The convolution of `x` band by band, without a full output: `finish(first pixel,
@@ -146,7 +203,34 @@ impl Conv2d {
         assert_eq!(x.c, self.cin, "conv input channels");
         let (oh, ow) = self.out_size(x.h, x.w);
         let n = oh * ow;
-        let (m, kk) = (self.cout, self.weight.k);
+        let weight = match &self.method {
+            Method::Gemm(weight) => weight,
+            #[cfg(target_arch = "x86_64")]
+            Method::Winograd(wg) => {
+                let bias = self.bias.as_deref();
+                return winograd_bands(x, |ty0, ty1| {
+                    let rows = (2 * ty1).min(oh) - 2 * ty0;
+                    // The band's tile; `with_scratch` is taken by the band itself.
+                    let mut tile = Buf::overwritten(self.cout * rows * ow);
+                    // SAFETY: AVX-512F was detected when `wg` was built; the band writes
+                    // `cout` rows of `rows * ow` values, exactly `tile`.
+                    unsafe {
+                        wg.band(
+                            x,
+                            false,
+                            ty0,
+                            ty1,
+                            bias,
+                            tile.as_mut_ptr(),
+                            rows * ow,
+                            false,
+                        )
+                    };
+                    finish(2 * ty0 * ow, rows * ow, &tile);
+                });
+            }
+        };
+        let (m, kk) = (self.cout, weight.k);
         (0..n.div_ceil(BAND_PIXELS))
             .into_par_iter()
             .for_each(|band| {
@@ -157,7 +241,7 @@ impl Conv2d {
                     for (o, row) in tile.chunks_exact_mut(cols).enumerate() {
                         row.fill(self.bias.as_ref().map_or(0.0, |b| b[o]));
                     }
-                    gemm_packed(m, cols, kk, &self.weight.data, packed, tile, cols, true);
+                    gemm_packed(m, cols, kk, &weight.data, packed, tile, cols, true);
                     finish(c0, cols, tile);
                 });
             });
@@ -166,9 +250,12 @@ impl Conv2d {
     /// A 1x1 convolution of token-major features `[n, C_in]` (read transposed, no copy)
     /// to planes `[C_out, n]`.
     pub fn forward_tokens(&self, tokens: &[f32], n: usize) -> Buf {
+        let Method::Gemm(weight) = &self.method else {
+            unreachable!("token projections are 1x1 convolutions, always GEMMs")
+        };
         assert_eq!(self.k, 1, "token projection is a 1x1 convolution");
         let mut out = Buf::overwritten(self.cout * n);
-        self.weight.band_gemm(
+        weight.band_gemm(
             n,
             self.bias.as_deref(),
             &mut out,
@@ -229,6 +316,16 @@ impl Conv2d {
             }
         }
     }
+}
+
+/// Runs `band(ty0, ty1)` over the tile-row bands of a Winograd convolution of `x`, in parallel.
+#[cfg(target_arch = "x86_64")]
+fn winograd_bands(x: &Planes, band: impl Fn(usize, usize) + Sync) {
+    let (rows, _) = Winograd::band_geometry(x.w);
+    let tile_rows = x.h.div_ceil(2);
+    (0..tile_rows.div_ceil(rows))
+        .into_par_iter()
+        .for_each(|b| band(b * rows, (b * rows + rows).min(tile_rows)));
 }
 
 /// `dst[t] = line[x0 + t s]` (ReLU'd when `relu`), 0 where that index is outside `line`:
@@ -453,6 +550,57 @@ mod tests {
             let mut acc = vec![1.5; expected.len()];
             conv.forward_into(&x, false, &mut acc, true);
             assert_close(&acc, &expected, 1e-5, "conv accumulate");
+        }
+    }
+
+    #[test]
+    fn winograd_and_gemm_paths_agree_on_odd_maps() {
+        // Winograd rounds differently (its transforms add up to 4x4 terms first), so the
+        // tolerance is the naive test's. (cin, cout, h, w): single pixels, odd sides (partial tiles), rows spanning several
+        // vectors of tiles, several bands, output channels that are not whole panels.
+        for (n, &(cin, cout, h, w)) in [
+            (1, 1, 1, 1),
+            (3, 5, 2, 3),
+            (5, 7, 9, 37),
+            (16, 13, 33, 70),
+            (4, 32, 64, 801),
+        ]
+        .iter()
+        .enumerate()
+        {
+            let weight = random(cout * cin * 9, 70 + n as u64);
+            let bias = Some(random(cout, 80 + n as u64));
+            let fast = Conv2d::new(&weight, bias.clone(), cin, cout, 3, 1, 1);
+            let gemm = Conv2d::gemm_only(&weight, bias, cin, cout, 3, 1, 1);
+            let x = Planes::new(cin, h, w, random(cin * h * w, 90 + n as u64));
+            for relu in [false, true] {
+                let what = format!("winograd {cin}->{cout} {h}x{w} relu {relu}");
+                assert_close(
+                    &fast.forward(&x, relu).data,
+                    &gemm.forward(&x, relu).data,
+                    1e-5,
+                    &what,
+                );
+            }
+            let mut acc = vec![0.25; cout * h * w];
+            let mut want = acc.clone();
+            fast.forward_into(&x, true, &mut acc, true);
+            gemm.forward_into(&x, true, &mut want, true);
+            assert_close(&acc, &want, 1e-5, "winograd accumulate");
+            let tiled = std::sync::Mutex::new(vec![f32::NAN; cout * h * w]);
+            fast.forward_tiles(&x, |c0, cols, tile| {
+                let mut out = tiled.lock().unwrap();
+                for (o, row) in tile.chunks_exact(cols).enumerate() {
+                    out[o * h * w + c0..][..cols].copy_from_slice(row);
+                }
+            });
+            let want = gemm.forward(&x, false);
+            assert_close(
+                &tiled.into_inner().unwrap(),
+                &want.data,
+                1e-5,
+                "winograd tiles",
+            );
         }
     }
 

@@ -10,6 +10,8 @@ mod resize;
 mod scratch;
 #[cfg(test)]
 pub(crate) mod testutil;
+#[cfg(target_arch = "x86_64")]
+mod winograd;
 
 pub(crate) use pool::Buf;
 pub use resize::upsample_bilinear_align_corners;

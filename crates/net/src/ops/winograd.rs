@@ -1,0 +1,275 @@
+//! 3x3 convolutions with stride 1 and padding 1 by Winograd F(2x2, 3x3) (Lavin and Gray,
+//! 2016): each 2x2 output tile takes 16 products of transformed 4x4 input and weight tiles
+//! instead of 36, computed as 16 GEMMs (one per transform point) over all tiles of a band
+//! of tile rows. The DPT decoder's 3x3 convolutions are most of its work, and im2col cost
+//! them a 9x copy of their input besides.
+//!
+//! The transforms run 16 horizontally adjacent tiles per AVX-512 vector, so this path
+//! exists only on CPUs with AVX-512F; [`super::conv::Conv2d`] keeps im2col elsewhere.
+
+use std::arch::x86_64::*;
+
+use super::gemm::{gemm_packed, pack_a, packed_a_len, packed_b_len, MatRef, NR};
+use super::scratch::with_scratch;
+use super::Planes;
+
+/// Transform points of a 4x4 tile.
+const POINTS: usize = 16;
+/// Tiles per vector.
+const LANES: usize = 16;
+/// Target number of tiles per band: the 16 transformed input and product matrices of a
+/// band (about 2 x 16 x 64 x 384 floats for 64 channels) stay within L2.
+const BAND_TILES: usize = 384;
+
+/// The weight of a 3x3 convolution, transformed (`G g G^T`) and packed once at load as the
+/// left operands of the 16 GEMMs.
+pub(crate) struct Winograd {
+    u: Vec<f32>,
+    cin: usize,
+    cout: usize,
+}
+
+impl Winograd {
+    /// Whether this CPU runs the Winograd path.
+    pub fn available() -> bool {
+        std::arch::is_x86_feature_detected!("avx512f")
+    }
+
+    /// Transforms the checkpoint weight `[cout, cin, 3, 3]` (in f64, rounded once).
+    pub fn new(weight: &[f32], cin: usize, cout: usize) -> Winograd {
+        assert_eq!(weight.len(), cout * cin * 9, "3x3 weight size");
+        const G: [[f64; 3]; 4] = [
+            [1.0, 0.0, 0.0],
+            [0.5, 0.5, 0.5],
+            [0.5, -0.5, 0.5],
+            [0.0, 0.0, 1.0],
+        ];
+        let mut points = vec![0.0f32; POINTS * cout * cin];
+        for (oc, g) in weight.chunks_exact(9).enumerate() {
+            for a in 0..4 {
+                for b in 0..4 {
+                    let mut s = 0.0f64;
+                    for i in 0..3 {
+                        for j in 0..3 {
+                            s += G[a][i] * g[i * 3 + j] as f64 * G[b][j];
+                        }
+                    }
+                    points[(a * 4 + b) * cout * cin + oc] = s as f32;
+                }
+            }
+        }
+        let len = packed_a_len(cout, cin);
+        let mut u = vec![0.0; POINTS * len];
+        for (p, dst) in u.chunks_exact_mut(len).enumerate() {
+            pack_a(MatRef::rows(&points[p * cout * cin..], cin), cout, cin, dst);
+        }
+        Winograd { u, cin, cout }
+    }
+
+    /// Tile rows per band for an input of width `w`, and the tiles per row (rounded up to
+    /// whole vectors; the extra tiles read zeros and are not stored).
+    pub fn band_geometry(w: usize) -> (usize, usize) {
+        let row_tiles = w.div_ceil(2).div_ceil(LANES) * LANES;
+        ((BAND_TILES / row_tiles).max(1), row_tiles)
+    }
+
+    /// Output rows `2 ty0 .. min(2 ty1, h)` of the convolution of `x` (ReLU'd on the fly
+    /// when `relu`), plus `bias`, written to (or with `accumulate`, added to) `dst`: row
+    /// `2 ty0 + r`, column `c` of channel `o` at `dst + o cs + r w + c`.
+    ///
+    /// # Safety
+    /// AVX-512F must be present ([`Winograd::available`]); every such address must be valid
+    /// for reads and writes and not accessed by anyone else during the call.
+    #[allow(clippy::too_many_arguments)]
+    #[target_feature(enable = "avx512f")]
+    pub unsafe fn band(
+        &self,
+        x: &Planes,
+        relu: bool,
+        ty0: usize,
+        ty1: usize,
+        bias: Option<&[f32]>,
+        dst: *mut f32,
+        cs: usize,
+        accumulate: bool,
+    ) {
+        assert_eq!(x.c, self.cin, "conv input channels");
+        assert!(ty0 < ty1 && 2 * ty0 < x.h, "band inside the output");
+        let (_, row_tiles) = Winograd::band_geometry(x.w);
+        let nt = (ty1 - ty0) * row_tiles;
+        let (v_len, m_len) = (packed_b_len(self.cin, nt), self.cout * nt);
+        with_scratch(POINTS * v_len, POINTS * m_len, |v, m| {
+            self.input_transform(x, relu, ty0, ty1, row_tiles, v, v_len);
+            let u_len = packed_a_len(self.cout, self.cin);
+            for p in 0..POINTS {
+                let (u, v) = (&self.u[p * u_len..][..u_len], &v[p * v_len..][..v_len]);
+                gemm_packed(
+                    self.cout,
+                    nt,
+                    self.cin,
+                    u,
+                    v,
+                    &mut m[p * m_len..][..m_len],
+                    nt,
+                    false,
+                );
+            }
+            self.output_transform(x, ty0, ty1, row_tiles, m, m_len, bias, dst, cs, accumulate);
+        });
+    }
+
+    /// `B^T d B` of every tile of the band and channel into the 16 packed right operands
+    /// (`v_len` apart): channel `c` is row `c`, tile `(ty, tx)` is column `(ty - ty0) row_tiles + tx`.
+    #[allow(clippy::too_many_arguments)]
+    #[target_feature(enable = "avx512f")]
+    unsafe fn input_transform(
+        &self,
+        x: &Planes,
+        relu: bool,
+        ty0: usize,
+        ty1: usize,
+        row_tiles: usize,
+        v: &mut [f32],
+        v_len: usize,
+    ) {
+        let (h, w) = (x.h as isize, x.w as isize);
+        let even = _mm512_setr_epi32(0, 2, 4, 6, 8, 10, 12, 14, 16, 18, 20, 22, 24, 26, 28, 30);
+        let odd = _mm512_setr_epi32(1, 3, 5, 7, 9, 11, 13, 15, 17, 19, 21, 23, 25, 27, 29, 31);
+        let zero = _mm512_setzero_ps();
+        // 16 input columns from `from`, zero outside the row.
+        let load = |line: *const f32, from: isize| {
+            let lo = (-from).clamp(0, 16);
+            let hi = (w - from).clamp(0, 16);
+            let mask = ((1u32 << hi) - 1) & !((1u32 << lo) - 1);
+            let v = _mm512_maskz_loadu_ps(mask as __mmask16, line.wrapping_offset(from));
+            if relu {
+                _mm512_max_ps(v, zero)
+            } else {
+                v
+            }
+        };
+        for c in 0..self.cin {
+            let plane = x.data.as_ptr().add(c * x.h * x.w);
+            for ty in ty0..ty1 {
+                for tx0 in (0..row_tiles).step_by(LANES) {
+                    // d[i][j] for 16 tiles: input row 2 ty - 1 + i, column 2 tx - 1 + j.
+                    let mut d = [[zero; 4]; 4];
+                    for (i, di) in d.iter_mut().enumerate() {
+                        let r = 2 * ty as isize - 1 + i as isize;
+                        if r < 0 || r >= h {
+                            continue;
+                        }
+                        // Masked-off lanes are never accessed, so the address may lie
+                        // outside the plane (wrapping arithmetic keeps it defined).
+                        let line = plane.wrapping_offset(r * w);
+                        let base = 2 * tx0 as isize - 1;
+                        let (a, b) = (load(line, base), load(line, base + 16));
+                        let (a2, b2) = (load(line, base + 2), load(line, base + 18));
+                        di[0] = _mm512_permutex2var_ps(a, even, b);
+                        di[1] = _mm512_permutex2var_ps(a, odd, b);
+                        di[2] = _mm512_permutex2var_ps(a2, even, b2);
+                        di[3] = _mm512_permutex2var_ps(a2, odd, b2);
+                    }
+                    let t = transform_rows(&d);
+                    let n = (ty - ty0) * row_tiles + tx0;
+                    let at = (n / NR) * self.cin * NR + c * NR + n % NR;
+                    for (i, ti) in t.iter().enumerate() {
+                        let col = transform_row(ti);
+                        for (j, value) in col.iter().enumerate() {
+                            let p = i * 4 + j;
+                            _mm512_storeu_ps(v.as_mut_ptr().add(p * v_len + at), *value);
+                        }
+                    }
+                }
+            }
+        }
+    }
+
+    /// `A^T m A` of every tile and output channel, plus the bias, into `dst`.
+    #[allow(clippy::too_many_arguments)]
+    #[target_feature(enable = "avx512f")]
+    unsafe fn output_transform(
+        &self,
+        x: &Planes,
+        ty0: usize,
+        ty1: usize,
+        row_tiles: usize,
+        m: &[f32],
+        m_len: usize,
+        bias: Option<&[f32]>,
+        dst: *mut f32,
+        cs: usize,
+        accumulate: bool,
+    ) {
+        let (h, w) = (x.h, x.w);
+        let nt = (ty1 - ty0) * row_tiles;
+        let lo_idx = _mm512_setr_epi32(0, 16, 1, 17, 2, 18, 3, 19, 4, 20, 5, 21, 6, 22, 7, 23);
+        let hi_idx =
+            _mm512_setr_epi32(8, 24, 9, 25, 10, 26, 11, 27, 12, 28, 13, 29, 14, 30, 15, 31);
+        for o in 0..self.cout {
+            let b = _mm512_set1_ps(bias.map_or(0.0, |b| b[o]));
+            for ty in ty0..ty1 {
+                for tx0 in (0..row_tiles).step_by(LANES) {
+                    let n = (ty - ty0) * row_tiles + tx0;
+                    let mut q = [[_mm512_setzero_ps(); 4]; 4];
+                    for (p, v) in q.iter_mut().flatten().enumerate() {
+                        *v = _mm512_loadu_ps(m.as_ptr().add(p * m_len + o * nt + n));
+                    }
+                    // Rows of A^T: [1 1 1 0], [0 1 -1 -1].
+                    let t0: [__m512; 4] = std::array::from_fn(|j| {
+                        _mm512_add_ps(_mm512_add_ps(q[0][j], q[1][j]), q[2][j])
+                    });
+                    let t1: [__m512; 4] = std::array::from_fn(|j| {
+                        _mm512_sub_ps(_mm512_sub_ps(q[1][j], q[2][j]), q[3][j])
+                    });
+                    for (r, t) in [t0, t1].iter().enumerate() {
+                        let y = 2 * ty + r;
+                        if y >= h {
+                            break;
+                        }
+                        let left = _mm512_add_ps(_mm512_add_ps(_mm512_add_ps(t[0], t[1]), t[2]), b);
+                        let right =
+                            _mm512_add_ps(_mm512_sub_ps(_mm512_sub_ps(t[1], t[2]), t[3]), b);
+                        let row = dst.add(o * cs + (y - 2 * ty0) * w);
+                        for (half, idx) in [lo_idx, hi_idx].into_iter().enumerate() {
+                            let col = 2 * tx0 + 16 * half;
+                            if col >= w {
+                                break;
+                            }
+                            let mask = (((1u32 << (w - col).min(16)) - 1) & 0xffff) as __mmask16;
+                            let mut v = _mm512_permutex2var_ps(left, idx, right);
+                            if accumulate {
+                                v = _mm512_add_ps(_mm512_maskz_loadu_ps(mask, row.add(col)), v);
+                            }
+                            _mm512_mask_storeu_ps(row.add(col), mask, v);
+                        }
+                    }
+                }
+            }
+        }
+    }
+}
+
+/// Rows of `B^T d` for `B^T` = [1 0 -1 0], [0 1 1 0], [0 -1 1 0], [0 1 0 -1].
+#[target_feature(enable = "avx512f")]
+fn transform_rows(d: &[[__m512; 4]; 4]) -> [[__m512; 4]; 4] {
+    std::array::from_fn(|i| {
+        std::array::from_fn(|j| match i {
+            0 => _mm512_sub_ps(d[0][j], d[2][j]),
+            1 => _mm512_add_ps(d[1][j], d[2][j]),
+            2 => _mm512_sub_ps(d[2][j], d[1][j]),
+            _ => _mm512_sub_ps(d[1][j], d[3][j]),
+        })
+    })
+}
+
+/// One row of `(B^T d) B`: the same combination along the columns.
+#[target_feature(enable = "avx512f")]
+fn transform_row(t: &[__m512; 4]) -> [__m512; 4] {
+    [
+        _mm512_sub_ps(t[0], t[2]),
+        _mm512_add_ps(t[1], t[2]),
+        _mm512_sub_ps(t[2], t[1]),
+        _mm512_sub_ps(t[1], t[3]),
+    ]
+}
