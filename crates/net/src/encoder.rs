@@ -9,7 +9,7 @@ use crate::error::Result;
 use crate::ops::attention::attention;
 use crate::ops::conv::PatchEmbed;
 use crate::ops::norm::LayerNorm;
-use crate::ops::{bicubic_pos_embed, Buf, Epilogue, Linear};
+use crate::ops::{bicubic_pos_embed, mlp_residual, Buf, Epilogue, Linear};
 use crate::trace::{Phase, Trace};
 use crate::weights::Scope;
 
@@ -63,7 +63,6 @@ struct Buffers {
     normed: Buf,
     qkv: Buf,
     heads: Buf,
-    hidden: Buf,
 }
 
 impl Encoder {
@@ -121,12 +120,10 @@ impl Encoder {
             z.par_iter_mut().zip(&pos[..]).for_each(|(v, p)| *v += p);
         });
         trace.emit("encoder.embed", &[1, t, d], &z);
-        let m = self.blocks[0].fc1.out_dim();
         let mut buf = Buffers {
             normed: Buf::overwritten(t * d),
             qkv: Buf::overwritten(t * 3 * d),
             heads: Buf::overwritten(t * d),
-            hidden: Buf::overwritten(t * m),
         };
         let mut features: [Buf; 4] = Default::default();
         let mut next = 0;
@@ -172,8 +169,7 @@ impl Encoder {
         });
         trace.timed(Phase::EncoderOther, || b.norm2.forward(z, &mut buf.normed));
         trace.timed(Phase::Mlp, || {
-            b.fc1.forward(&buf.normed, &mut buf.hidden, Epilogue::Gelu);
-            b.fc2.forward(&buf.hidden, z, Epilogue::AddScaled(&b.ls2));
+            mlp_residual(&b.fc1, &b.fc2, &buf.normed, z, &b.ls2)
         });
     }
 }

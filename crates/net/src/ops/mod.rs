@@ -101,52 +101,110 @@ impl Linear {
     /// `x[rows, in] W^T + b`, handled per `epilogue`, into `out[rows, out]`; parallel over
     /// row blocks, each finished (bias, product, epilogue) while in cache.
     pub fn forward(&self, x: &[f32], out: &mut [f32], epilogue: Epilogue) {
-        let (n, k) = (self.out_dim(), self.k);
-        let rows = x.len() / k;
-        assert_eq!(out.len(), rows * n, "linear output size");
+        let n = self.out_dim();
+        assert_eq!(out.len(), x.len() / self.k * n, "linear output size");
         out.par_chunks_mut(ROW_BLOCK * n)
             .enumerate()
             .for_each(|(block, out)| {
-                let r0 = block * ROW_BLOCK;
                 let m = out.len() / n;
-                let tmp_len = if matches!(epilogue, Epilogue::AddScaled(_)) {
-                    m * n
-                } else {
-                    0
-                };
-                scratch::with_scratch(gemm::packed_a_len(m, k), tmp_len, |packed, tmp| {
-                    gemm::pack_a(MatRef::rows(&x[r0 * k..], k), m, k, packed);
-                    let product = |target: &mut [f32]| {
-                        for row in target.chunks_exact_mut(n) {
-                            row.copy_from_slice(&self.bias);
-                        }
-                        gemm::gemm_packed(m, n, k, packed, &self.weight, target, n, true);
-                    };
-                    match epilogue {
-                        Epilogue::Store => product(out),
-                        Epilogue::Gelu => {
-                            product(out);
-                            math::gelu_inplace(out);
-                        }
-                        Epilogue::AddScaled(gamma) => {
-                            product(tmp);
-                            for (o, t) in out.chunks_exact_mut(n).zip(tmp.chunks_exact(n)) {
-                                o.iter_mut()
-                                    .zip(t)
-                                    .zip(gamma)
-                                    .for_each(|((o, &t), &g)| *o += g * t);
-                            }
-                        }
-                    }
+                let x = &x[block * ROW_BLOCK * self.k..][..m * self.k];
+                scratch::with_scratch(self.block_scratch(m, epilogue), 0, |s, _| {
+                    self.block(x, out, epilogue, s)
                 });
             });
     }
+
+    /// Scratch floats [`Linear::block`] needs for `m` rows.
+    fn block_scratch(&self, m: usize, epilogue: Epilogue) -> usize {
+        let product = match epilogue {
+            Epilogue::AddScaled(_) => m * self.out_dim(),
+            _ => 0,
+        };
+        gemm::packed_a_len(m, self.k) + product
+    }
+
+    /// One row block: `x[m, in]` to `out[m, out]` per `epilogue`, in `scratch`.
+    fn block(&self, x: &[f32], out: &mut [f32], epilogue: Epilogue, scratch: &mut [f32]) {
+        let (n, k) = (self.out_dim(), self.k);
+        let m = x.len() / k;
+        let (packed, tmp) = scratch.split_at_mut(gemm::packed_a_len(m, k));
+        gemm::pack_a(MatRef::rows(x, k), m, k, packed);
+        let product = |target: &mut [f32]| {
+            for row in target.chunks_exact_mut(n) {
+                row.copy_from_slice(&self.bias);
+            }
+            gemm::gemm_packed(m, n, k, packed, &self.weight, target, n, true);
+        };
+        match epilogue {
+            Epilogue::Store => product(out),
+            Epilogue::Gelu => {
+                product(out);
+                math::gelu_inplace(out);
+            }
+            Epilogue::AddScaled(gamma) => {
+                let tmp = &mut tmp[..m * n];
+                product(tmp);
+                for (o, t) in out.chunks_exact_mut(n).zip(tmp.chunks_exact(n)) {
+                    o.iter_mut()
+                        .zip(t)
+                        .zip(gamma)
+                        .for_each(|((o, &t), &g)| *o += g * t);
+                }
+            }
+        }
+    }
+}
+
+/// The transformer MLP with its LayerScale residual, `z += gamma (.) fc2(GELU(fc1(x)))`,
+/// fused per row block: the block's hidden activations (`ROW_BLOCK x 4 D`) go from fc1 to
+/// fc2 through L2 instead of a `T x 4 D` buffer written to and read back from memory. The
+/// same row blocks and operations as two [`Linear::forward`] calls, so bit-identical.
+pub(crate) fn mlp_residual(fc1: &Linear, fc2: &Linear, x: &[f32], z: &mut [f32], gamma: &[f32]) {
+    let (d, hidden) = (fc1.k, fc1.out_dim());
+    assert!(
+        fc2.k == hidden && fc2.out_dim() == d && x.len() == z.len(),
+        "MLP shapes"
+    );
+    z.par_chunks_mut(ROW_BLOCK * d)
+        .enumerate()
+        .for_each(|(block, z)| {
+            let m = z.len() / d;
+            let x = &x[block * ROW_BLOCK * d..][..m * d];
+            let work = fc1
+                .block_scratch(m, Epilogue::Gelu)
+                .max(fc2.block_scratch(m, Epilogue::AddScaled(gamma)));
+            scratch::with_scratch(m * hidden, work, |h, s| {
+                fc1.block(x, h, Epilogue::Gelu, s);
+                fc2.block(h, z, Epilogue::AddScaled(gamma), s);
+            });
+        });
 }
 
 #[cfg(test)]
 mod tests {
     use super::testutil::{assert_close, random};
     use super::*;
+
+    #[test]
+    fn fused_mlp_is_bit_identical_to_two_linears() {
+        // Rows spanning several row blocks and a partial one.
+        let (rows, d, hidden) = (2 * ROW_BLOCK + 17, 24, 40);
+        let x = random(rows * d, 31);
+        let fc1 = Linear::new(&random(hidden * d, 32), random(hidden, 33));
+        let fc2 = Linear::new(&random(d * hidden, 34), random(d, 35));
+        let gamma = random(d, 36);
+        let z0 = random(rows * d, 37);
+        let mut h = vec![0.0; rows * hidden];
+        fc1.forward(&x, &mut h, Epilogue::Gelu);
+        let mut want = z0.clone();
+        fc2.forward(&h, &mut want, Epilogue::AddScaled(&gamma));
+        let mut got = z0;
+        mlp_residual(&fc1, &fc2, &x, &mut got, &gamma);
+        assert!(got
+            .iter()
+            .zip(&want)
+            .all(|(a, b)| a.to_bits() == b.to_bits()));
+    }
 
     #[test]
     fn linear_matches_naive_with_every_epilogue() {
