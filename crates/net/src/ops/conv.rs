@@ -12,8 +12,15 @@ use super::scratch::with_scratch;
 use super::winograd::Winograd;
 use super::{Buf, Epilogue, Linear, Planes, SharedOut};
 
-/// Output pixels per parallel band (a multiple of the micro-tile width).
+/// Output pixels per parallel band at most (a multiple of the micro-tile width).
 const BAND_PIXELS: usize = 8 * NR;
+
+/// Pixels per band for `n` output pixels: [`BAND_PIXELS`], or fewer (whole panels) so that
+/// a small map still gives every thread of the pool two bands.
+fn band_pixels(n: usize) -> usize {
+    let per_thread = n.div_ceil(2 * rayon::current_num_threads());
+    BAND_PIXELS.min(per_thread.div_ceil(NR) * NR).max(NR)
+}
 
 /// A weight `[m, k]` packed once as the GEMM's left operand.
 pub(crate) struct PackedWeight {
@@ -43,30 +50,29 @@ impl PackedWeight {
     {
         assert_eq!(out.len(), self.m * n, "band gemm output size");
         let dst = SharedOut(out.as_mut_ptr());
-        (0..n.div_ceil(BAND_PIXELS))
-            .into_par_iter()
-            .for_each(|band| {
-                let c0 = band * BAND_PIXELS;
-                let cols = BAND_PIXELS.min(n - c0);
-                with_scratch(packed_b_len(self.k, cols), 0, |packed, _| {
-                    fill(c0, cols, packed);
-                    // SAFETY: band `band` touches only columns [c0, c0 + cols) of the `m` rows of
-                    // `out`, disjoint from every other band; `out` outlives the loop.
-                    unsafe {
-                        let base = dst.get().add(c0);
-                        for o in 0..self.m {
-                            let row = std::slice::from_raw_parts_mut(base.add(o * n), cols);
-                            let b = bias.map_or(0.0, |b| b[o]);
-                            if accumulate {
-                                row.iter_mut().for_each(|v| *v += b);
-                            } else {
-                                row.fill(b);
-                            }
+        let band_len = band_pixels(n);
+        (0..n.div_ceil(band_len)).into_par_iter().for_each(|band| {
+            let c0 = band * band_len;
+            let cols = band_len.min(n - c0);
+            with_scratch(packed_b_len(self.k, cols), 0, |packed, _| {
+                fill(c0, cols, packed);
+                // SAFETY: band `band` touches only columns [c0, c0 + cols) of the `m` rows of
+                // `out`, disjoint from every other band; `out` outlives the loop.
+                unsafe {
+                    let base = dst.get().add(c0);
+                    for o in 0..self.m {
+                        let row = std::slice::from_raw_parts_mut(base.add(o * n), cols);
+                        let b = bias.map_or(0.0, |b| b[o]);
+                        if accumulate {
+                            row.iter_mut().for_each(|v| *v += b);
+                        } else {
+                            row.fill(b);
                         }
-                        gemm_packed_raw(self.m, cols, self.k, &self.data, packed, base, n, true);
                     }
-                });
+                    gemm_packed_raw(self.m, cols, self.k, &self.data, packed, base, n, true);
+                }
             });
+        });
     }
 }
 
@@ -231,20 +237,19 @@ impl Conv2d {
             }
         };
         let (m, kk) = (self.cout, weight.k);
-        (0..n.div_ceil(BAND_PIXELS))
-            .into_par_iter()
-            .for_each(|band| {
-                let c0 = band * BAND_PIXELS;
-                let cols = BAND_PIXELS.min(n - c0);
-                with_scratch(packed_b_len(kk, cols), m * cols, |packed, tile| {
-                    self.im2col_packed(x, false, ow, c0, cols, packed);
-                    for (o, row) in tile.chunks_exact_mut(cols).enumerate() {
-                        row.fill(self.bias.as_ref().map_or(0.0, |b| b[o]));
-                    }
-                    gemm_packed(m, cols, kk, &weight.data, packed, tile, cols, true);
-                    finish(c0, cols, tile);
-                });
+        let band_len = band_pixels(n);
+        (0..n.div_ceil(band_len)).into_par_iter().for_each(|band| {
+            let c0 = band * band_len;
+            let cols = band_len.min(n - c0);
+            with_scratch(packed_b_len(kk, cols), m * cols, |packed, tile| {
+                self.im2col_packed(x, false, ow, c0, cols, packed);
+                for (o, row) in tile.chunks_exact_mut(cols).enumerate() {
+                    row.fill(self.bias.as_ref().map_or(0.0, |b| b[o]));
+                }
+                gemm_packed(m, cols, kk, &weight.data, packed, tile, cols, true);
+                finish(c0, cols, tile);
             });
+        });
     }
 
     /// A 1x1 convolution of token-major features `[n, C_in]` (read transposed, no copy)
@@ -321,8 +326,12 @@ impl Conv2d {
 /// Runs `band(ty0, ty1)` over the tile-row bands of a Winograd convolution of `x`, in parallel.
 #[cfg(target_arch = "x86_64")]
 fn winograd_bands(x: &Planes, band: impl Fn(usize, usize) + Sync) {
-    let (rows, _) = Winograd::band_geometry(x.w);
     let tile_rows = x.h.div_ceil(2);
+    let (rows, _) = Winograd::band_geometry(x.w);
+    // Small maps: at least two bands per thread.
+    let rows = rows
+        .min(tile_rows.div_ceil(2 * rayon::current_num_threads()))
+        .max(1);
     (0..tile_rows.div_ceil(rows))
         .into_par_iter()
         .for_each(|b| band(b * rows, (b * rows + rows).min(tile_rows)));
