@@ -11,8 +11,9 @@ use serde_json::Value;
 
 mod common;
 use common::faults::{
-    assert_consistent_tree, assert_depth_complete, assert_nothing_partial,
-    assert_resume_redoes_only_the_rest, dcomplete_command, last_stderr_line, stems, Running,
+    assert_consistent_tree, assert_depth_complete, assert_interrupted, assert_nothing_partial,
+    assert_resume_redoes_only_the_rest, assert_second_signal_exit, dcomplete_command,
+    last_stderr_line, stems, Running,
 };
 use common::{repo, tiny_model};
 
@@ -77,13 +78,7 @@ fn first_sigint_finishes_the_frame_in_flight_and_resume_completes() {
     assert_eq!(first["stem"], "000000");
     run.signal("INT");
     let output = run.finish();
-    let stderr = String::from_utf8_lossy(&output.stderr);
-    assert_eq!(output.status.code(), Some(130), "stderr: {stderr}");
-    let summary = last_stderr_line(&output.stderr);
-    assert!(
-        summary.ends_with(" (interrupted)"),
-        "summary line: {summary:?}"
-    );
+    assert_interrupted(&output);
     let lines = assert_consistent_tree(&out);
     let k = lines.len();
     assert!((1..n).contains(&k), "{k} frame lines after an early SIGINT");
@@ -110,13 +105,7 @@ fn second_sigint_exits_at_once_without_temporaries() {
     run.next_frame_line().expect("a first frame line");
     run.interrupt_twice("INT");
     let output = run.finish();
-    assert_eq!(
-        output.status.code(),
-        Some(130),
-        "stderr: {}",
-        String::from_utf8_lossy(&output.stderr)
-    );
-    assert_nothing_partial(&out);
+    assert_second_signal_exit(&output, &out);
     // Resume with the same outputs as the interrupted run.
     let resume = infer_command(
         &dataset,

@@ -12,8 +12,9 @@ use serde_json::Value;
 
 mod common;
 use common::faults::{
-    assert_consistent_tree, assert_no_temporaries, assert_nothing_partial,
-    assert_resume_redoes_only_the_rest, dcomplete_command, last_stderr_line, stems, Running,
+    assert_consistent_tree, assert_interrupted, assert_no_temporaries,
+    assert_resume_redoes_only_the_rest, assert_second_signal_exit, dcomplete_command, stems,
+    Running,
 };
 use common::{repo, tiny_model};
 
@@ -78,13 +79,7 @@ fn first_sigint_finishes_the_frame_in_flight_and_resume_completes() {
     assert_eq!(first["stem"], all[0].as_str());
     run.signal("INT");
     let output = run.finish();
-    let stderr = String::from_utf8_lossy(&output.stderr);
-    assert_eq!(output.status.code(), Some(130), "stderr: {stderr}");
-    let summary = last_stderr_line(&output.stderr);
-    assert!(
-        summary.ends_with(" (interrupted)"),
-        "summary line: {summary:?}"
-    );
+    assert_interrupted(&output);
     let lines = assert_consistent_tree(&out);
     let k = lines.len();
     assert!(
@@ -129,13 +124,7 @@ fn second_signal_exits_at_once_without_temporaries_and_resume_completes() {
     run.wait_for_ok_line(&out);
     run.interrupt_twice("TERM");
     let output = run.finish();
-    assert_eq!(
-        output.status.code(),
-        Some(130),
-        "stderr: {}",
-        String::from_utf8_lossy(&output.stderr)
-    );
-    assert_nothing_partial(&out);
+    assert_second_signal_exit(&output, &out);
     // The --out-mcap file is written whole at the end of a run, so it is absent (or, had
     // the run ended first, complete).
     assert_no_temporaries(&root.path().join("mcap"));

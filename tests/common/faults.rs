@@ -155,6 +155,26 @@ pub fn last_stderr_line(stderr: &[u8]) -> String {
         .to_string()
 }
 
+/// A run stopped by one SIGINT (pipeline.md 5.7): exit status 130 and a summary that says
+/// ` (interrupted)`.
+pub fn assert_interrupted(output: &Output) {
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    assert_eq!(output.status.code(), Some(130), "stderr: {stderr}");
+    let summary = last_stderr_line(&output.stderr);
+    assert!(
+        summary.ends_with(" (interrupted)"),
+        "summary line: {summary:?}"
+    );
+}
+
+/// A run ended by a second signal (pipeline.md 5.7): exit status 130 and nothing partial or
+/// temporary left in `out`.
+pub fn assert_second_signal_exit(output: &Output, out: &Path) {
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    assert_eq!(output.status.code(), Some(130), "stderr: {stderr}");
+    assert_nothing_partial(out);
+}
+
 /// A run of `resume` (a `--skip-existing --json` command into `out`) after an interrupted
 /// one: exit 0, it processes exactly the frames of `all` (in order) not already done, its
 /// summary counts the skipped ones, every frame ends up ok with its files, and the kept

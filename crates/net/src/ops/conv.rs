@@ -107,38 +107,13 @@ impl Conv2d {
         pad: usize,
     ) -> Self {
         #[cfg(target_arch = "x86_64")]
-        if (k, stride, pad) == (3, 1, 1) && Winograd::available() {
-            let method = Method::Winograd(Winograd::new(weight, cin, cout));
-            return Conv2d::with_method(method, bias, cin, cout, k, stride, pad);
-        }
+        let method = if (k, stride, pad) == (3, 1, 1) && Winograd::available() {
+            Method::Winograd(Winograd::new(weight, cin, cout))
+        } else {
+            Method::Gemm(PackedWeight::new(weight, cout, cin * k * k))
+        };
+        #[cfg(not(target_arch = "x86_64"))]
         let method = Method::Gemm(PackedWeight::new(weight, cout, cin * k * k));
-        Conv2d::with_method(method, bias, cin, cout, k, stride, pad)
-    }
-
-    /// [`Conv2d::new`] on the GEMM path whatever the geometry and CPU, for comparisons.
-    #[cfg(test)]
-    fn gemm_only(
-        weight: &[f32],
-        bias: Option<Vec<f32>>,
-        cin: usize,
-        cout: usize,
-        k: usize,
-        stride: usize,
-        pad: usize,
-    ) -> Self {
-        let method = Method::Gemm(PackedWeight::new(weight, cout, cin * k * k));
-        Conv2d::with_method(method, bias, cin, cout, k, stride, pad)
-    }
-
-    fn with_method(
-        method: Method,
-        bias: Option<Vec<f32>>,
-        cin: usize,
-        cout: usize,
-        k: usize,
-        stride: usize,
-        pad: usize,
-    ) -> Self {
         Conv2d {
             method,
             bias,
@@ -580,7 +555,8 @@ mod tests {
             let weight = random(cout * cin * 9, 70 + n as u64);
             let bias = Some(random(cout, 80 + n as u64));
             let fast = Conv2d::new(&weight, bias.clone(), cin, cout, 3, 1, 1);
-            let gemm = Conv2d::gemm_only(&weight, bias, cin, cout, 3, 1, 1);
+            let mut gemm = Conv2d::new(&weight, bias, cin, cout, 3, 1, 1);
+            gemm.method = Method::Gemm(PackedWeight::new(&weight, cout, cin * 9));
             let x = Planes::new(cin, h, w, random(cin * h * w, 90 + n as u64));
             for relu in [false, true] {
                 let what = format!("winograd {cin}->{cout} {h}x{w} relu {relu}");
