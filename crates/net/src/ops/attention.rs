@@ -11,7 +11,7 @@ use rayon::prelude::*;
 use super::gemm::{gemm_packed, pack_a, pack_b, packed_a_len, MatRef, MR, NR};
 use super::math::exp;
 use super::scratch::with_scratch;
-use super::Buf;
+use super::{Buf, SharedOut};
 
 /// Keys per score tile (whole A panels): `KEY_BLOCK x NR` scores stay in L2.
 const KEY_BLOCK: usize = 85 * MR;
@@ -68,57 +68,64 @@ fn attention_blocked(qkv: &[f32], t: usize, d: usize, heads: usize, out: &mut [f
         });
     let scale = (dh as f32).powf(-0.5);
     let q_len = dh * NR;
-    out.par_chunks_mut(NR * d)
-        .enumerate()
-        .for_each(|(block, out)| {
-            let q0 = block * NR;
-            let nq = out.len() / d;
-            with_scratch(q_len + bk * NR + dh * NR + 3 * NR, 0, |s, _| {
-                let (q, s) = s.split_at_mut(q_len);
-                let (scores, s) = s.split_at_mut(bk * NR);
-                let (acc, s) = s.split_at_mut(dh * NR);
-                let (max, s) = s.split_at_mut(NR);
-                let (sum, rescale) = s.split_at_mut(NR);
-                for h in 0..heads {
-                    let mut head = &packed[h * head_len..][..head_len];
-                    // Q^T as the packed right operand; the scale is applied to q before the
-                    // product, as the reference does.
-                    pack_b(
-                        MatRef {
-                            data: &qkv[q0 * row + h * dh..],
-                            rs: 1,
-                            cs: row,
-                        },
-                        dh,
-                        nq,
-                        q,
-                    );
-                    q.iter_mut().for_each(|x| *x *= scale);
-                    max.fill(f32::NEG_INFINITY);
-                    sum.fill(0.0);
-                    acc.fill(0.0);
-                    for k0 in (0..t).step_by(bk) {
-                        let nk = bk.min(t - k0);
-                        let (block, rest) = head.split_at(2 * half(k0));
-                        head = rest;
-                        let (k, vt) = block.split_at(half(k0));
-                        let tile = &mut scores[..nk * NR];
-                        // S^T = K Q^T, then the online softmax down its columns.
-                        gemm_packed(nk, NR, dh, k, q, tile, NR, false);
-                        online_softmax(tile, max, sum, rescale);
-                        scale_columns(acc, rescale);
-                        // O^T += V^T P^T: the probability tile is already a packed right operand.
-                        gemm_packed(dh, NR, nk, vt, tile, acc, NR, true);
-                    }
-                    for (qi, dst) in out.chunks_exact_mut(d).enumerate().take(nq) {
-                        let inv = 1.0 / sum[qi];
-                        for (e, o) in dst[h * dh..(h + 1) * dh].iter_mut().enumerate() {
-                            *o = acc[e * NR + qi] * inv;
-                        }
-                    }
+    // One task per head and query block, head by head: 2 threads balance to within one
+    // task of 174 (instead of one of 29 blocks), and one head's packed K and V^T (about
+    // 1 MB at 1814 tokens) stay in L2 while its query blocks pass over them.
+    let blocks = t.div_ceil(NR);
+    let dst = SharedOut(out.as_mut_ptr());
+    (0..heads * blocks).into_par_iter().for_each(|task| {
+        let (h, q0) = (task / blocks, task % blocks * NR);
+        let nq = NR.min(t - q0);
+        with_scratch(q_len + bk * NR + dh * NR + 3 * NR, 0, |s, _| {
+            let (q, s) = s.split_at_mut(q_len);
+            let (scores, s) = s.split_at_mut(bk * NR);
+            let (acc, s) = s.split_at_mut(dh * NR);
+            let (max, s) = s.split_at_mut(NR);
+            let (sum, rescale) = s.split_at_mut(NR);
+            let mut head = &packed[h * head_len..][..head_len];
+            // Q^T as the packed right operand; the scale is applied to q before the
+            // product, as the reference does.
+            pack_b(
+                MatRef {
+                    data: &qkv[q0 * row + h * dh..],
+                    rs: 1,
+                    cs: row,
+                },
+                dh,
+                nq,
+                q,
+            );
+            q.iter_mut().for_each(|x| *x *= scale);
+            max.fill(f32::NEG_INFINITY);
+            sum.fill(0.0);
+            acc.fill(0.0);
+            for k0 in (0..t).step_by(bk) {
+                let nk = bk.min(t - k0);
+                let (block, rest) = head.split_at(2 * half(k0));
+                head = rest;
+                let (k, vt) = block.split_at(half(k0));
+                let tile = &mut scores[..nk * NR];
+                // S^T = K Q^T, then the online softmax down its columns.
+                gemm_packed(nk, NR, dh, k, q, tile, NR, false);
+                online_softmax(tile, max, sum, rescale);
+                scale_columns(acc, rescale);
+                // O^T += V^T P^T: the probability tile is already a packed right operand.
+                gemm_packed(dh, NR, nk, vt, tile, acc, NR, true);
+            }
+            for qi in 0..nq {
+                let inv = 1.0 / sum[qi];
+                // SAFETY: task (h, q0) writes columns [h dh, (h + 1) dh) of rows
+                // [q0, q0 + nq) of `out` (`t x d`, checked above), disjoint from every
+                // other task's; `out` outlives the parallel loop.
+                let dst = unsafe {
+                    std::slice::from_raw_parts_mut(dst.get().add((q0 + qi) * d + h * dh), dh)
+                };
+                for (e, o) in dst.iter_mut().enumerate() {
+                    *o = acc[e * NR + qi] * inv;
                 }
-            });
+            }
         });
+    });
 }
 
 super::math::multiversion! {
