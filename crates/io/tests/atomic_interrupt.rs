@@ -11,13 +11,21 @@ use std::time::Duration;
 
 use dcomplete_io::atomic::{remove_live_temps, StagedFiles};
 
-/// The temporaries (`.*.tmp-*`) directly in `dir`.
-fn temps(dir: &Path) -> Vec<String> {
-    fs::read_dir(dir)
+/// The names directly in `dir`, sorted, split into temporaries (`.*.tmp-*`) and the rest.
+fn listing(dir: &Path) -> (Vec<String>, Vec<String>) {
+    let mut names: Vec<String> = fs::read_dir(dir)
         .unwrap()
         .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
-        .filter(|n| n.starts_with('.') && n.contains(".tmp-"))
-        .collect()
+        .collect();
+    names.sort();
+    names
+        .into_iter()
+        .partition(|n| n.starts_with('.') && n.contains(".tmp-"))
+}
+
+/// The temporaries directly in `dir`.
+fn temps(dir: &Path) -> Vec<String> {
+    listing(dir).0
 }
 
 #[test]
@@ -54,12 +62,15 @@ fn cleanup_removes_live_temps_and_blocks_then_refuses_every_later_write() {
         std::thread::yield_now();
     }
     let stopped = remove_live_temps();
-    let at_cleanup = frames.load(Ordering::SeqCst);
+    // Final names appear only by a rename under the lock the guard holds, so the listing
+    // must not change while it lives. (A writer's frame counter may still tick for a frame
+    // it committed just before the cleanup: the files, not the counter, are the evidence.)
+    let (_, at_cleanup) = listing(&root);
     std::thread::sleep(Duration::from_millis(50));
-    assert_eq!(temps(&root), Vec::<String>::new(), "a temporary appeared");
+    let (temps_now, finals_now) = listing(&root);
+    assert_eq!(temps_now, Vec::<String>::new(), "a temporary appeared");
     assert_eq!(
-        frames.load(Ordering::SeqCst),
-        at_cleanup,
+        finals_now, at_cleanup,
         "a frame was committed while the guard was held"
     );
     drop(stopped);
