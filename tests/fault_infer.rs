@@ -60,6 +60,14 @@ fn demo_dataset(root: &Path, n: usize) -> PathBuf {
     dataset
 }
 
+/// A temporary root holding a dataset of `n` demo frames and the path of its output folder.
+fn scratch_run(n: usize) -> (tempfile::TempDir, PathBuf, PathBuf) {
+    let root = tempfile::tempdir().unwrap();
+    let dataset = demo_dataset(root.path(), n);
+    let out = root.path().join("out");
+    (root, dataset, out)
+}
+
 /// The first `n` stems in input order.
 fn first_stems(n: usize) -> Vec<String> {
     (0..n).map(|i| format!("{i:06}")).collect()
@@ -70,9 +78,7 @@ fn first_stems(n: usize) -> Vec<String> {
 #[test]
 fn first_sigint_finishes_the_frame_in_flight_and_resume_completes() {
     let n = 150;
-    let root = tempfile::tempdir().unwrap();
-    let dataset = demo_dataset(root.path(), n);
-    let out = root.path().join("out");
+    let (_root, dataset, out) = scratch_run(n);
     let mut run = Running::spawn(infer_command(&dataset, &out, &[]));
     let first = run.next_frame_line().expect("a first frame line");
     assert_eq!(first["stem"], "000000");
@@ -94,9 +100,7 @@ fn first_sigint_finishes_the_frame_in_flight_and_resume_completes() {
 #[test]
 fn second_sigint_exits_at_once_without_temporaries() {
     let n = 150;
-    let root = tempfile::tempdir().unwrap();
-    let dataset = demo_dataset(root.path(), n);
-    let out = root.path().join("out");
+    let (_root, dataset, out) = scratch_run(n);
     let mut run = Running::spawn(infer_command(
         &dataset,
         &out,
@@ -119,9 +123,7 @@ fn second_sigint_exits_at_once_without_temporaries() {
 /// 0 fails as 5.4 says, leaving none of its files, and the other frames are unaffected.
 #[test]
 fn injected_write_error_fails_only_that_frame_and_leaves_none_of_its_files() {
-    let root = tempfile::tempdir().unwrap();
-    let dataset = demo_dataset(root.path(), 3);
-    let out = root.path().join("out");
+    let (_root, dataset, out) = scratch_run(3);
     let output = infer_command(&dataset, &out, &["--preview", "--format", "exr,npy"])
         .env(FAIL_WRITE_AFTER_ENV, "2")
         .output()
@@ -153,9 +155,7 @@ fn injected_write_error_fails_only_that_frame_and_leaves_none_of_its_files() {
 #[test]
 fn output_folder_unwritable_mid_run_fails_the_later_frames_cleanly() {
     let n = 150;
-    let root = tempfile::tempdir().unwrap();
-    let dataset = demo_dataset(root.path(), n);
-    let out = root.path().join("out");
+    let (root, dataset, out) = scratch_run(n);
     let mut run = Running::spawn(infer_command(&dataset, &out, &[]));
     let first = run.next_frame_line().expect("a first frame line");
     assert_eq!(first["ok"], Value::Bool(true));
@@ -242,9 +242,7 @@ fn assert_filled_disk_run(out: &Path, output: &Output, n: usize) -> usize {
 #[test]
 fn full_disk_fails_the_later_frames_cleanly_and_resume_completes() {
     let n = 6;
-    let root = tempfile::tempdir().unwrap();
-    let dataset = demo_dataset(root.path(), n);
-    let out = root.path().join("out");
+    let (_root, dataset, out) = scratch_run(n);
     let output = infer_command(&dataset, &out, &[])
         .env(DISK_FULL_AFTER_ENV, "4")
         .output()
