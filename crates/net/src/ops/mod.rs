@@ -69,8 +69,34 @@ pub(crate) enum Epilogue<'a> {
     AddScaled(&'a [f32]),
 }
 
-/// Rows per parallel task of a [`Linear`] (a multiple of the micro-tile height).
+/// Most rows per parallel task of a [`Linear`] (a multiple of the micro-tile height).
 const ROW_BLOCK: usize = 16 * gemm::MR;
+
+/// Runs `f(first_row, block)` in parallel on row blocks of `out` (rows of `width`): whole
+/// micro-panels, at most [`ROW_BLOCK`] rows each, in a number of blocks that is a multiple
+/// of the pool's threads, so that every thread gets the same rows (1814 tokens are 19
+/// blocks of 96 rows, 10 and 9 on 2 threads; as 20 blocks of about 91 rows they split
+/// evenly). The grouping of rows does not change any row's arithmetic.
+fn for_each_row_block(out: &mut [f32], width: usize, f: impl Fn(usize, &mut [f32]) + Sync) {
+    let rows = out.len() / width;
+    assert_eq!(rows * width, out.len(), "whole rows");
+    if rows == 0 {
+        return;
+    }
+    let panels = rows.div_ceil(gemm::MR);
+    let threads = rayon::current_num_threads();
+    let blocks = (panels.div_ceil(ROW_BLOCK / gemm::MR).div_ceil(threads) * threads).min(panels);
+    let dst = SharedOut(out.as_mut_ptr());
+    (0..blocks).into_par_iter().for_each(|b| {
+        let r0 = b * panels / blocks * gemm::MR;
+        let r1 = ((b + 1) * panels / blocks * gemm::MR).min(rows);
+        // SAFETY: the blocks' row ranges [r0, r1) partition 0..rows, so every task gets a
+        // disjoint part of `out`, which outlives the parallel loop.
+        let block =
+            unsafe { std::slice::from_raw_parts_mut(dst.get().add(r0 * width), (r1 - r0) * width) };
+        f(r0, block);
+    });
+}
 
 /// A linear layer `y = x W^T + b`; `W` (`[out, in]` in the checkpoint) is packed at load.
 pub(crate) struct Linear {
@@ -103,15 +129,13 @@ impl Linear {
     pub fn forward(&self, x: &[f32], out: &mut [f32], epilogue: Epilogue) {
         let n = self.out_dim();
         assert_eq!(out.len(), x.len() / self.k * n, "linear output size");
-        out.par_chunks_mut(ROW_BLOCK * n)
-            .enumerate()
-            .for_each(|(block, out)| {
-                let m = out.len() / n;
-                let x = &x[block * ROW_BLOCK * self.k..][..m * self.k];
-                scratch::with_scratch(self.block_scratch(m, epilogue), 0, |s, _| {
-                    self.block(x, out, epilogue, s)
-                });
+        for_each_row_block(out, n, |r0, out| {
+            let m = out.len() / n;
+            let x = &x[r0 * self.k..][..m * self.k];
+            scratch::with_scratch(self.block_scratch(m, epilogue), 0, |s, _| {
+                self.block(x, out, epilogue, s)
             });
+        });
     }
 
     /// Scratch floats [`Linear::block`] needs for `m` rows.
@@ -165,19 +189,17 @@ pub(crate) fn mlp_residual(fc1: &Linear, fc2: &Linear, x: &[f32], z: &mut [f32],
         fc2.k == hidden && fc2.out_dim() == d && x.len() == z.len(),
         "MLP shapes"
     );
-    z.par_chunks_mut(ROW_BLOCK * d)
-        .enumerate()
-        .for_each(|(block, z)| {
-            let m = z.len() / d;
-            let x = &x[block * ROW_BLOCK * d..][..m * d];
-            let work = fc1
-                .block_scratch(m, Epilogue::Gelu)
-                .max(fc2.block_scratch(m, Epilogue::AddScaled(gamma)));
-            scratch::with_scratch(m * hidden, work, |h, s| {
-                fc1.block(x, h, Epilogue::Gelu, s);
-                fc2.block(h, z, Epilogue::AddScaled(gamma), s);
-            });
+    for_each_row_block(z, d, |r0, z| {
+        let m = z.len() / d;
+        let x = &x[r0 * d..][..m * d];
+        let work = fc1
+            .block_scratch(m, Epilogue::Gelu)
+            .max(fc2.block_scratch(m, Epilogue::AddScaled(gamma)));
+        scratch::with_scratch(m * hidden, work, |h, s| {
+            fc1.block(x, h, Epilogue::Gelu, s);
+            fc2.block(h, z, Epilogue::AddScaled(gamma), s);
         });
+    });
 }
 
 #[cfg(test)]
@@ -204,6 +226,58 @@ mod tests {
             .iter()
             .zip(&want)
             .all(|(a, b)| a.to_bits() == b.to_bits()));
+    }
+
+    #[test]
+    fn row_blocks_split_evenly_over_threads() {
+        for &(rows, threads) in &[(1814, 2), (1814, 1), (1814, 3), (5, 2), (97, 4), (1, 1)] {
+            let pool = rayon::ThreadPoolBuilder::new()
+                .num_threads(threads)
+                .build()
+                .unwrap();
+            let seen = std::sync::Mutex::new(Vec::new());
+            let mut out = vec![0.0f32; rows * 3];
+            pool.install(|| {
+                for_each_row_block(&mut out, 3, |r0, block| {
+                    block.fill(1.0);
+                    seen.lock().unwrap().push((r0, block.len() / 3));
+                })
+            });
+            let mut seen = seen.into_inner().unwrap();
+            seen.sort();
+            let panels = rows.div_ceil(gemm::MR);
+            let expect_blocks = (panels.div_ceil(16).div_ceil(threads) * threads).min(panels);
+            assert_eq!(
+                seen.len(),
+                expect_blocks,
+                "{rows} rows on {threads} threads"
+            );
+            let mut next = 0;
+            for &(r0, m) in &seen {
+                assert!(r0 == next && r0 % gemm::MR == 0 && m > 0 && m <= ROW_BLOCK);
+                next = r0 + m;
+            }
+            assert_eq!(next, rows, "blocks cover every row");
+            assert!(out.iter().all(|&v| v == 1.0));
+        }
+        // Any thread count gives the same bits.
+        let (rows, k, n) = (300, 9, 20);
+        let x = random(rows * k, 41);
+        let lin = Linear::new(&random(n * k, 42), random(n, 43));
+        let run = |threads: usize| {
+            let pool = rayon::ThreadPoolBuilder::new()
+                .num_threads(threads)
+                .build()
+                .unwrap();
+            let mut out = vec![0.0; rows * n];
+            pool.install(|| lin.forward(&x, &mut out, Epilogue::Gelu));
+            out
+        };
+        let one = run(1);
+        assert!([2, 3].iter().all(|&t| run(t)
+            .iter()
+            .zip(&one)
+            .all(|(a, b)| a.to_bits() == b.to_bits())));
     }
 
     #[test]
