@@ -9,7 +9,7 @@
 use rayon::prelude::*;
 
 use super::gemm::{gemm_packed, pack_a, pack_b, packed_a_len, MatRef, MR, NR};
-use super::math::exp;
+use super::math::exp2;
 use super::scratch::with_scratch;
 use super::{Buf, SharedOut};
 
@@ -66,7 +66,9 @@ fn attention_blocked(qkv: &[f32], t: usize, d: usize, heads: usize, out: &mut [f
                 buf = rest;
             }
         });
-    let scale = (dh as f32).powf(-0.5);
+    // Scores in base 2: softmax(s) = 2^(s log2 e - max) / sum, and 2^x costs a third
+    // fewer instructions than e^x.
+    let scale = (dh as f32).powf(-0.5) * std::f32::consts::LOG2_E;
     let q_len = dh * NR;
     // One task per head and query block, head by head: 2 threads balance to within one
     // task of 174 (instead of one of 29 blocks), and one head's packed K and V^T (about
@@ -84,7 +86,7 @@ fn attention_blocked(qkv: &[f32], t: usize, d: usize, heads: usize, out: &mut [f
             let (sum, rescale) = s.split_at_mut(NR);
             let mut head = &packed[h * head_len..][..head_len];
             // Q^T as the packed right operand; the scale is applied to q before the
-            // product, as the reference does.
+            // product, as the reference does (here with log2 e folded in).
             pack_b(
                 MatRef {
                     data: &qkv[q0 * row + h * dh..],
@@ -138,7 +140,7 @@ super::math::multiversion! {
 }
 
 /// One key block of the online softmax on a `keys x NR` score tile: updates the running
-/// column maxima and sums, replaces the scores by `exp(s - max)` and leaves in `rescale`
+/// column maxima and sums, replaces the (base-2) scores by `2^(s - max)` and leaves in `rescale`
 /// the factor that earlier blocks' accumulators must be multiplied by.
 fn online_softmax(tile: &mut [f32], max: &mut [f32], sum: &mut [f32], rescale: &mut [f32]) {
     assert!(
@@ -174,14 +176,14 @@ fn online_softmax_portable(
         .zip(&block_max)
     {
         let new_max = m.max(b);
-        *r = exp(*m - new_max);
+        *r = exp2(*m - new_max);
         *s *= *r;
         *m = new_max;
     }
     let mut block_sum = [0.0f32; NR];
     for row in tile.chunks_exact_mut(NR) {
         for ((v, &m), s) in row.iter_mut().zip(max.iter()).zip(block_sum.iter_mut()) {
-            *v = exp(*v - m);
+            *v = exp2(*v - m);
             *s += *v;
         }
     }
@@ -189,7 +191,7 @@ fn online_softmax_portable(
 }
 
 /// [`online_softmax`] with the tile's 4 vectors of a row and the statistics in registers:
-/// one pass for the maxima, one for `exp` and the sums, both row by row (the same order of
+/// one pass for the maxima, one for `2^x` and the sums, both row by row (the same order of
 /// summation as the portable version).
 ///
 /// # Safety
@@ -202,7 +204,7 @@ unsafe fn online_softmax_avx512(
     sum: &mut [f32],
     rescale: &mut [f32],
 ) {
-    use super::math::exp16;
+    use super::math::exp2_16;
     use std::arch::x86_64::*;
     const V: usize = NR / 16;
     let lanes = |q: usize| q * 16;
@@ -216,7 +218,7 @@ unsafe fn online_softmax_avx512(
     for (q, (m, b)) in new_max.iter_mut().zip(&block_max).enumerate() {
         let old = _mm512_loadu_ps(max.as_ptr().add(lanes(q)));
         *m = _mm512_max_ps(old, *b);
-        let r = exp16(_mm512_sub_ps(old, *m));
+        let r = exp2_16(_mm512_sub_ps(old, *m));
         _mm512_storeu_ps(rescale.as_mut_ptr().add(lanes(q)), r);
         _mm512_storeu_ps(max.as_mut_ptr().add(lanes(q)), *m);
         let s = _mm512_loadu_ps(sum.as_ptr().add(lanes(q)));
@@ -226,7 +228,7 @@ unsafe fn online_softmax_avx512(
     for row in tile.chunks_exact_mut(NR) {
         for (q, (s, m)) in block_sum.iter_mut().zip(&new_max).enumerate() {
             let at = row.as_mut_ptr().add(lanes(q));
-            let e = exp16(_mm512_sub_ps(_mm512_loadu_ps(at), *m));
+            let e = exp2_16(_mm512_sub_ps(_mm512_loadu_ps(at), *m));
             _mm512_storeu_ps(at, e);
             *s = _mm512_add_ps(*s, e);
         }

@@ -54,6 +54,54 @@ pub(crate) unsafe fn exp16(x: std::arch::x86_64::__m512) -> std::arch::x86_64::_
     _mm512_scalef_ps(y, n)
 }
 
+/// Cephes' exp2f polynomial for `2^r` on `[-1/2, 1/2]`, highest power first.
+const EXP2_POLY: [f32; 7] = [
+    1.535_336_2e-4,
+    1.339_887_4e-3,
+    9.618_437e-3,
+    5.550_332_5e-2,
+    2.402_264_8e-1,
+    6.931_472e-1,
+    1.0,
+];
+
+/// `2^x` in f32, the scalar twin of [`exp2_16`] (same reduction and polynomial); `x` is
+/// clamped to `[-126, 127]`, NaN stays NaN.
+#[inline(always)]
+pub(crate) fn exp2(x: f32) -> f32 {
+    let x = x.clamp(-126.0, 127.0);
+    let shifted = x + ROUND_MAGIC;
+    let n = shifted - ROUND_MAGIC;
+    let ni = shifted.to_bits() as i32 - ROUND_MAGIC.to_bits() as i32;
+    let r = x - n;
+    let p = EXP2_POLY[1..].iter().fold(EXP2_POLY[0], |p, &k| p * r + k);
+    p * f32::from_bits(((ni + 127) << 23) as u32)
+}
+
+/// `2^x` on 16 lanes, relative error below 2e-7 (Cephes' exp2f polynomial on
+/// `[-1/2, 1/2]`), for the attention softmax, whose scores are kept in base 2: a third
+/// fewer instructions than [`exp16`], as the range reduction needs no `ln 2` split and
+/// there is no upper clamp (large `x` give `inf`, as they should). `x < -127` (also `-inf`)
+/// gives `2^-127`, which is 0 beside any softmax term; NaN stays NaN.
+///
+/// # Safety
+/// The CPU must support AVX-512F.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+#[inline]
+pub(crate) unsafe fn exp2_16(x: std::arch::x86_64::__m512) -> std::arch::x86_64::__m512 {
+    use std::arch::x86_64::*;
+    let c = _mm512_set1_ps;
+    // max returns its second operand when one is NaN, so NaN passes through.
+    let x = _mm512_max_ps(c(-127.0), x);
+    let n = _mm512_roundscale_ps::<{ _MM_FROUND_TO_NEAREST_INT | _MM_FROUND_NO_EXC }>(x);
+    let r = _mm512_sub_ps(x, n);
+    let p = EXP2_POLY[1..]
+        .iter()
+        .fold(c(EXP2_POLY[0]), |p, &k| _mm512_fmadd_ps(p, r, c(k)));
+    _mm512_scalef_ps(p, n)
+}
+
 /// Below this |a|, erf is an odd polynomial; above, `1 - exp(q(|a|))`.
 const ERF_SPLIT: f32 = 0.927_734_4;
 
@@ -276,6 +324,53 @@ mod tests {
                 assert!(rel < 2e-7, "exp16({x}) = {y}, rel error {rel}");
             }
         }
+    }
+
+    #[test]
+    fn exp2_matches_f64() {
+        for x in grid(-126.0, 127.0, 400_001).chain(grid(-1.0, 1.0, 10_001)) {
+            let want = (x as f64).exp2();
+            let rel = ((exp2(x) as f64 - want) / want).abs();
+            assert!(rel < 2e-7, "exp2({x}) rel error {rel}");
+        }
+        assert_eq!(exp2(f32::NEG_INFINITY), 2f32.powi(-126));
+        assert!(exp2(f32::NAN).is_nan());
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[test]
+    fn exp2_16_matches_f64() {
+        use std::arch::x86_64::*;
+        if !std::arch::is_x86_feature_detected!("avx512f") {
+            eprintln!("skipped: no AVX-512F on this CPU");
+            return;
+        }
+        let xs: Vec<f32> = grid(-127.0, 127.0, 300_000)
+            .chain(grid(-1.0, 1.0, 10_001))
+            .chain([0.0, -0.0, -0.5, 0.5, 127.5])
+            .collect();
+        for chunk in xs.chunks(16) {
+            let mut lanes = [0.0f32; 16];
+            lanes[..chunk.len()].copy_from_slice(chunk);
+            let mut got = [0.0f32; 16];
+            // SAFETY: AVX-512F was detected above.
+            unsafe { _mm512_storeu_ps(got.as_mut_ptr(), exp2_16(_mm512_loadu_ps(lanes.as_ptr()))) };
+            for (&x, &y) in lanes.iter().zip(&got) {
+                let want = (x as f64).exp2();
+                let rel = ((y as f64 - want) / want).abs();
+                assert!(rel < 2e-7, "exp2_16({x}) = {y}, rel error {rel}");
+            }
+        }
+        let special = [f32::NEG_INFINITY, -1e30, 200.0, f32::NAN];
+        let mut lanes = [0.0f32; 16];
+        lanes[..4].copy_from_slice(&special);
+        let mut got = [0.0f32; 16];
+        // SAFETY: as above.
+        unsafe { _mm512_storeu_ps(got.as_mut_ptr(), exp2_16(_mm512_loadu_ps(lanes.as_ptr()))) };
+        assert_eq!(got[0], 2f32.powi(-127));
+        assert_eq!(got[1], 2f32.powi(-127));
+        assert_eq!(got[2], f32::INFINITY);
+        assert!(got[3].is_nan());
     }
 
     #[test]
