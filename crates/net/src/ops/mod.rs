@@ -100,7 +100,7 @@ fn for_each_row_block(out: &mut [f32], width: usize, f: impl Fn(usize, &mut [f32
 
 /// A linear layer `y = x W^T + b`; `W` (`[out, in]` in the checkpoint) is packed at load.
 pub(crate) struct Linear {
-    weight: Vec<f32>,
+    weight: Buf,
     bias: Vec<f32>,
     k: usize,
 }
@@ -110,7 +110,8 @@ impl Linear {
     pub fn new(weight: &[f32], bias: Vec<f32>) -> Linear {
         let n = bias.len();
         let k = weight.len() / n;
-        let mut packed = vec![0.0; gemm::packed_b_len(k, n)];
+        // A Buf: packed B is the operand the kernel loads in full vectors, so it starts on a line.
+        let mut packed = Buf::zeroed(gemm::packed_b_len(k, n));
         gemm::pack_b(MatRef::transposed(weight, k), k, n, &mut packed);
         Linear {
             weight: packed,

@@ -12,40 +12,43 @@ const MAX_BUFFERS: usize = 96;
 /// ...holding at most this many f32 in total (1 GiB).
 const MAX_CACHED_FLOATS: usize = 1 << 28;
 
+/// f32 per 64-byte cache line. Buffers start on a line, so that the GEMM's full-vector
+/// loads and stores never straddle two (which costs its kernel about a tenth of its speed,
+/// measured on the packed operands).
+pub(crate) const LINE_FLOATS: usize = 16;
+
 static FREE: Mutex<Vec<Vec<f32>>> = Mutex::new(Vec::new());
 
-/// A zero-initialised f32 buffer whose storage goes back to the cache when dropped.
-#[derive(Debug, Default, PartialEq)]
-pub(crate) struct Buf(Vec<f32>);
+/// An f32 buffer starting on a cache line, whose storage goes back to the cache when
+/// dropped. It is a window `[start, start + len)` into a plain `Vec`, over-allocated by up
+/// to a line so that the window can start aligned.
+#[derive(Default)]
+pub(crate) struct Buf {
+    store: Vec<f32>,
+    start: usize,
+    len: usize,
+}
 
 impl Buf {
     /// `len` zeros, reusing a cached buffer of a fitting capacity when there is one.
     pub fn zeroed(len: usize) -> Buf {
-        match Self::recycled(len) {
-            Some(mut v) => {
-                v.clear();
-                v.resize(len, 0.0);
-                Buf(v)
-            }
-            None => Buf(vec![0.0; len]),
-        }
+        let mut b = Self::overwritten(len);
+        b.fill(0.0);
+        b
     }
 
     /// `len` values for a caller that overwrites all of them (or never reads the rest): a
     /// recycled buffer keeps its stale contents instead of being cleared, which saves a
     /// memset of every activation per forward pass; fresh storage is zeroed.
     pub fn overwritten(len: usize) -> Buf {
-        match Self::recycled(len) {
-            Some(mut v) => {
-                if v.len() >= len {
-                    v.truncate(len);
-                } else {
-                    v.resize(len, 0.0);
-                }
-                Buf(v)
-            }
-            None => Buf(vec![0.0; len]),
+        let padded = len + LINE_FLOATS - 1;
+        let mut store = Self::recycled(padded).unwrap_or_else(|| vec![0.0; padded]);
+        if store.len() < padded {
+            store.resize(padded, 0.0);
         }
+        // At most LINE_FLOATS - 1 for 4-byte aligned storage, so the window fits.
+        let start = store.as_ptr().align_offset(LINE_FLOATS * 4);
+        Buf { store, start, len }
     }
 
     /// A cached buffer of a fitting capacity, contents as left by its last user.
@@ -71,15 +74,23 @@ impl Buf {
         b
     }
 
-    /// Takes the storage out (it is then not recycled).
+    /// Takes the values out (the storage is then not recycled).
     pub fn into_vec(mut self) -> Vec<f32> {
-        std::mem::take(&mut self.0)
+        let mut v = std::mem::take(&mut self.store);
+        v.truncate(self.start + self.len);
+        v.drain(..self.start);
+        v
     }
 }
 
 impl From<Vec<f32>> for Buf {
+    /// Wraps `v` as it is (no copy, so not necessarily line-aligned).
     fn from(v: Vec<f32>) -> Buf {
-        Buf(v)
+        Buf {
+            len: v.len(),
+            start: 0,
+            store: v,
+        }
     }
 }
 
@@ -89,28 +100,40 @@ impl Clone for Buf {
     }
 }
 
+impl PartialEq for Buf {
+    fn eq(&self, other: &Buf) -> bool {
+        self[..] == other[..]
+    }
+}
+
+impl std::fmt::Debug for Buf {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_list().entries(self.iter()).finish()
+    }
+}
+
 impl Deref for Buf {
     type Target = [f32];
     fn deref(&self) -> &[f32] {
-        &self.0
+        &self.store[self.start..self.start + self.len]
     }
 }
 
 impl DerefMut for Buf {
     fn deref_mut(&mut self) -> &mut [f32] {
-        &mut self.0
+        &mut self.store[self.start..self.start + self.len]
     }
 }
 
 impl Drop for Buf {
     fn drop(&mut self) {
-        if self.0.capacity() < MIN_CACHED {
+        if self.store.capacity() < MIN_CACHED {
             return;
         }
         if let Ok(mut free) = FREE.lock() {
             let cached: usize = free.iter().map(Vec::capacity).sum();
-            if free.len() < MAX_BUFFERS && cached + self.0.capacity() <= MAX_CACHED_FLOATS {
-                free.push(std::mem::take(&mut self.0));
+            if free.len() < MAX_BUFFERS && cached + self.store.capacity() <= MAX_CACHED_FLOATS {
+                free.push(std::mem::take(&mut self.store));
             }
         }
     }
@@ -150,5 +173,22 @@ mod tests {
         );
         let grown = Buf::overwritten(2 * MIN_CACHED);
         assert_eq!(grown.len(), 2 * MIN_CACHED);
+    }
+
+    #[test]
+    fn buffers_start_on_a_cache_line() {
+        for n in [1, 5, MIN_CACHED - 1, MIN_CACHED + 13, 3 * MIN_CACHED] {
+            for b in [
+                Buf::zeroed(n),
+                Buf::overwritten(n),
+                Buf::copy_of(&vec![1.5; n]),
+            ] {
+                assert_eq!(b.as_ptr() as usize % 64, 0, "{n} floats");
+                assert_eq!(b.len(), n);
+            }
+        }
+        let v: Vec<f32> = (0..100).map(|i| i as f32).collect();
+        let b = Buf::copy_of(&v);
+        assert_eq!(b.into_vec(), v, "into_vec returns the window");
     }
 }
