@@ -204,43 +204,73 @@ pub(crate) unsafe fn gemm_packed_raw(
     }
     let kernels = select_kernels();
     let panels = m.div_ceil(MR);
+    let b_panels = n.div_ceil(NR);
     for p0 in (0..k).step_by(KC) {
         let kc = KC.min(k - p0);
         let add = accumulate || p0 > 0;
         for i0 in (0..panels).step_by(MC_PANELS) {
-            for j in 0..n.div_ceil(NR) {
+            for j in 0..b_panels {
                 let nr = NR.min(n - j * NR);
                 let bp = &b[(j * k + p0) * NR..][..kc * NR];
+                // The next B panel (weights come from L3: without this, each panel's first
+                // call waits for it, -20 % measured) is fetched into L2 while this one is in
+                // use. It is `kc x NR / 16` lines; each call asks for a quarter, `kc` lines.
+                let next = b.as_ptr().wrapping_add(((j + 1) * k + p0) * NR);
                 for i in i0..panels.min(i0 + MC_PANELS) {
                     let mr = MR.min(m - i * MR);
                     let ap = &a[(p0 * panels + i * kc) * MR..][..kc * MR];
-                    kernels[mr - 1](kc, ap, bp, c.add(i * MR * ldc + j * NR), ldc, mr, nr, add);
+                    let part = (i - i0) % (NR / 16);
+                    let pf = next.wrapping_add(part * kc * 16);
+                    let kernel = kernels[(j + 1 < b_panels) as usize][mr - 1];
+                    kernel(
+                        kc,
+                        ap,
+                        bp,
+                        c.add(i * MR * ldc + j * NR),
+                        ldc,
+                        mr,
+                        nr,
+                        add,
+                        pf,
+                    );
                 }
             }
         }
     }
 }
 
-/// A micro-kernel: `C[mr x nr] (+)= A_panel B_panel` over `kc` steps.
-type Kernel = unsafe fn(usize, &[f32], &[f32], *mut f32, usize, usize, usize, bool);
+/// A micro-kernel: `C[mr x nr] (+)= A_panel B_panel` over `kc` steps; the prefetching
+/// ones also ask for `kc` lines from the last argument on into L2.
+type Kernel = unsafe fn(usize, &[f32], &[f32], *mut f32, usize, usize, usize, bool, *const f32);
 
-/// The micro-kernel for each panel height `1..=MR` (entry `mr - 1`): a partial last panel
-/// (32 or 64 output channels are 6 panels of 6 rows minus 4 or 2) then costs only its own rows.
-fn select_kernels() -> [Kernel; MR] {
+/// The micro-kernels for each panel height `1..=MR` (entry `mr - 1`), without and with
+/// prefetching: a partial last panel (32 or 64 output channels are 6 panels of 6 rows minus
+/// 4 or 2) then costs only its own rows.
+fn select_kernels() -> [[Kernel; MR]; 2] {
     #[cfg(target_arch = "x86_64")]
     {
         if std::arch::is_x86_feature_detected!("avx512f") {
             return [
-                kernel_avx512::<1>,
-                kernel_avx512::<2>,
-                kernel_avx512::<3>,
-                kernel_avx512::<4>,
-                kernel_avx512::<5>,
-                kernel_avx512::<6>,
+                [
+                    kernel_avx512::<1, false>,
+                    kernel_avx512::<2, false>,
+                    kernel_avx512::<3, false>,
+                    kernel_avx512::<4, false>,
+                    kernel_avx512::<5, false>,
+                    kernel_avx512::<6, false>,
+                ],
+                [
+                    kernel_avx512::<1, true>,
+                    kernel_avx512::<2, true>,
+                    kernel_avx512::<3, true>,
+                    kernel_avx512::<4, true>,
+                    kernel_avx512::<5, true>,
+                    kernel_avx512::<6, true>,
+                ],
             ];
         }
     }
-    [kernel_portable; MR]
+    [[kernel_portable; MR]; 2]
 }
 
 /// Plain-Rust micro-kernel, same contract as the AVX-512 one.
@@ -257,6 +287,7 @@ unsafe fn kernel_portable(
     mr: usize,
     nr: usize,
     add: bool,
+    _prefetch: *const f32,
 ) {
     let mut acc = [[0.0f32; NR]; MR];
     for (av, bv) in a.chunks_exact(MR).zip(b.chunks_exact(NR)).take(kc) {
@@ -282,7 +313,7 @@ unsafe fn kernel_portable(
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f")]
 #[allow(clippy::too_many_arguments)]
-unsafe fn kernel_avx512<const R: usize>(
+unsafe fn kernel_avx512<const R: usize, const PREFETCH: bool>(
     kc: usize,
     a: &[f32],
     b: &[f32],
@@ -291,6 +322,7 @@ unsafe fn kernel_avx512<const R: usize>(
     mr: usize,
     nr: usize,
     add: bool,
+    prefetch: *const f32,
 ) {
     use std::arch::x86_64::*;
     debug_assert!(a.len() >= kc * MR && b.len() >= kc * NR);
@@ -304,6 +336,11 @@ unsafe fn kernel_avx512<const R: usize>(
     let at = |r: usize, q: usize| c.wrapping_add(r * ldc + q * 16);
     let mut acc = [[_mm512_setzero_ps(); 4]; R];
     for p in 0..kc {
+        // One line per step of the operand the next calls will need (prefetches never
+        // fault, so the address need not be valid).
+        if PREFETCH {
+            _mm_prefetch::<_MM_HINT_T1>(prefetch.wrapping_add(p * 16) as *const i8);
+        }
         let bp = b.add(p * NR);
         let bv = [
             _mm512_loadu_ps(bp),
@@ -371,7 +408,7 @@ mod tests {
         match kernel {
             None => gemm_packed(m, n, k, &pa, &pb, c, ldc, add),
             // Drive one kernel directly over a single tile (m <= MR, n <= NR).
-            Some(kern) => unsafe { kern(k, &pa, &pb, c.as_mut_ptr(), ldc, m, n, add) },
+            Some(kern) => unsafe { kern(k, &pa, &pb, c.as_mut_ptr(), ldc, m, n, add, pb.as_ptr()) },
         }
     }
 
@@ -433,7 +470,8 @@ mod tests {
         let mut kernels: Vec<Kernel> = vec![kernel_portable];
         #[cfg(target_arch = "x86_64")]
         if std::arch::is_x86_feature_detected!("avx512f") {
-            kernels.push(kernel_avx512::<6>);
+            kernels.push(kernel_avx512::<6, false>);
+            kernels.push(kernel_avx512::<6, true>);
         }
         for kern in kernels {
             for &(m, n, k) in &[(6, 64, 9), (5, 17, 4), (1, 63, 2), (3, 33, 1)] {
