@@ -8,7 +8,7 @@
 
 use rayon::prelude::*;
 
-use super::gemm::{gemm_packed, pack_a, pack_b, packed_a_len, MatRef, MR, NR};
+use super::gemm::{gemm_packed, pack_a, packed_a_len, MatRef, MR, NR};
 use super::math::exp2;
 use super::scratch::with_scratch;
 use super::{Buf, SharedOut};
@@ -85,19 +85,18 @@ fn attention_blocked(qkv: &[f32], t: usize, d: usize, heads: usize, out: &mut [f
             let (max, s) = s.split_at_mut(NR);
             let (sum, rescale) = s.split_at_mut(NR);
             let mut head = &packed[h * head_len..][..head_len];
-            // Q^T as the packed right operand; the scale is applied to q before the
-            // product, as the reference does (here with log2 e folded in).
-            pack_b(
-                MatRef {
-                    data: &qkv[q0 * row + h * dh..],
-                    rs: 1,
-                    cs: row,
-                },
-                dh,
-                nq,
-                q,
-            );
-            q.iter_mut().for_each(|x| *x *= scale);
+            // Q^T as the packed right operand, `q[e NR + c] = scale q_(q0 + c), e`: query rows
+            // are read in order, their values spread NR apart (16 KB, in L1). The scale is
+            // applied to q before the product, as the reference does (with log2 e folded in).
+            for c in 0..NR {
+                let steps = q.chunks_exact_mut(NR);
+                if c < nq {
+                    let src = &qkv[(q0 + c) * row + h * dh..][..dh];
+                    steps.zip(src).for_each(|(step, &x)| step[c] = x * scale);
+                } else {
+                    steps.for_each(|step| step[c] = 0.0);
+                }
+            }
             max.fill(f32::NEG_INFINITY);
             sum.fill(0.0);
             acc.fill(0.0);

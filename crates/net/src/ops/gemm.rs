@@ -94,10 +94,17 @@ pub fn pack_a(a: MatRef, m: usize, k: usize, out: &mut [f32]) {
                     }
                 }
             } else if a.rs == 1 {
-                // Column-major source: the panel's rows of one column are contiguous.
+                // Column-major source: the panel's rows of one column are contiguous (a
+                // fixed-size copy for whole panels, which compiles to two moves, not a call).
                 for (p, step) in dst.chunks_exact_mut(MR).enumerate() {
-                    step[..rows].copy_from_slice(&a.data[r0 + (p0 + p) * a.cs..][..rows]);
-                    step[rows..].fill(0.0);
+                    let src = &a.data[r0 + (p0 + p) * a.cs..];
+                    if rows == MR {
+                        let src: &[f32; MR] = src[..MR].try_into().expect("MR values");
+                        step.copy_from_slice(src);
+                    } else {
+                        step[..rows].copy_from_slice(&src[..rows]);
+                        step[rows..].fill(0.0);
+                    }
                 }
             } else {
                 for (p, step) in dst.chunks_exact_mut(MR).enumerate() {
