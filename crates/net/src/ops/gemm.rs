@@ -140,17 +140,22 @@ pub fn pack_b(b: MatRef, k: usize, n: usize, out: &mut [f32]) {
                 step[cols..].fill(0.0);
             }
         } else {
-            // Column-major-like source: each column is read contiguously when rs = 1.
+            // Column by column: a column-major source (rs = 1) is read in order, its values
+            // spread NR apart in the panel (which stays in L1).
             for c in 0..NR {
+                let steps = dst.chunks_exact_mut(NR);
                 if c < cols {
                     let col = c0 + c;
-                    dst.iter_mut()
-                        .skip(c)
-                        .step_by(NR)
-                        .enumerate()
-                        .for_each(|(p, d)| *d = b.at(p, col));
+                    if b.rs == 1 {
+                        let src = &b.data[col * b.cs..][..k];
+                        steps.zip(src).for_each(|(step, &v)| step[c] = v);
+                    } else {
+                        steps
+                            .enumerate()
+                            .for_each(|(p, step)| step[c] = b.at(p, col));
+                    }
                 } else {
-                    dst.iter_mut().skip(c).step_by(NR).for_each(|d| *d = 0.0);
+                    steps.for_each(|step| step[c] = 0.0);
                 }
             }
         }
