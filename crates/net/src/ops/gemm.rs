@@ -546,6 +546,35 @@ mod tests {
     }
 
     #[test]
+    fn pack_b_layouts_agree() {
+        // Row-major, column-major and fully strided copies of one B pack to the same panels,
+        // with a partial last panel.
+        let (k, n) = (7, 70);
+        let b = random(k * n, 8);
+        let bt: Vec<f32> = (0..n * k).map(|i| b[(i % k) * n + i / k]).collect();
+        let strided: Vec<f32> = (0..3 * k * n)
+            .map(|i| if i % 3 == 0 { b[i / 3] } else { f32::NAN })
+            .collect();
+        let pack = |m: MatRef| {
+            let mut out = vec![f32::NAN; packed_b_len(k, n)];
+            pack_b(m, k, n, &mut out);
+            out
+        };
+        let want = pack(MatRef::rows(&b, n));
+        assert!(want.iter().all(|v| v.is_finite()), "padding is zeroed");
+        assert!(
+            pack(MatRef::transposed(&bt, k)) == want,
+            "column-major source"
+        );
+        let strided = MatRef {
+            data: &strided,
+            rs: 3 * n,
+            cs: 3,
+        };
+        assert!(pack(strided) == want, "strided source");
+    }
+
+    #[test]
     fn k_zero_clears_or_keeps() {
         let mut c = vec![3.0; 6];
         gemm_packed(2, 3, 0, &[], &[], &mut c, 3, true);
