@@ -262,27 +262,23 @@ fn select_kernels() -> [[Kernel; MR]; 2] {
     #[cfg(target_arch = "x86_64")]
     {
         if std::arch::is_x86_feature_detected!("avx512f") {
-            return [
-                [
-                    kernel_avx512::<1, false>,
-                    kernel_avx512::<2, false>,
-                    kernel_avx512::<3, false>,
-                    kernel_avx512::<4, false>,
-                    kernel_avx512::<5, false>,
-                    kernel_avx512::<6, false>,
-                ],
-                [
-                    kernel_avx512::<1, true>,
-                    kernel_avx512::<2, true>,
-                    kernel_avx512::<3, true>,
-                    kernel_avx512::<4, true>,
-                    kernel_avx512::<5, true>,
-                    kernel_avx512::<6, true>,
-                ],
-            ];
+            return [avx512_kernels::<false>(), avx512_kernels::<true>()];
         }
     }
     [[kernel_portable; MR]; 2]
+}
+
+/// The AVX-512 kernels for each panel height, prefetching or not.
+#[cfg(target_arch = "x86_64")]
+fn avx512_kernels<const PREFETCH: bool>() -> [Kernel; MR] {
+    [
+        kernel_avx512::<1, PREFETCH>,
+        kernel_avx512::<2, PREFETCH>,
+        kernel_avx512::<3, PREFETCH>,
+        kernel_avx512::<4, PREFETCH>,
+        kernel_avx512::<5, PREFETCH>,
+        kernel_avx512::<6, PREFETCH>,
+    ]
 }
 
 /// Plain-Rust micro-kernel, same contract as the AVX-512 one.

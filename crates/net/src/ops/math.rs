@@ -9,11 +9,7 @@ const ROUND_MAGIC: f32 = 12_582_912.0;
 #[inline(always)]
 pub(crate) fn exp(x: f32) -> f32 {
     let x = x.clamp(-87.0, 88.0);
-    let shifted = x * std::f32::consts::LOG2_E + ROUND_MAGIC;
-    let n = shifted - ROUND_MAGIC;
-    // The integer n sits in the low mantissa bits of `shifted`; reading it from there
-    // (instead of a saturating float-to-int cast) keeps the function vectorisable.
-    let ni = shifted.to_bits() as i32 - ROUND_MAGIC.to_bits() as i32;
+    let (n, scale) = nearest_pow2(x * std::f32::consts::LOG2_E);
     // ln 2 split in a part exact in f32 and a remainder, so that r is accurate.
     let r = x - n * 0.693_359_4 - n * -2.121_944_4e-4;
     let mut p = 1.987_569_1e-4;
@@ -23,7 +19,20 @@ pub(crate) fn exp(x: f32) -> f32 {
     p = p * r + 1.666_666_5e-1;
     p = p * r + 0.5;
     let y = p * r * r + r + 1.0;
-    y * f32::from_bits(((ni + 127) << 23) as u32)
+    y * scale
+}
+
+/// `(n, 2^n)` for the integer `n` nearest to `x` (`|x| <= 127`). `n` sits in the low
+/// mantissa bits of `x + ROUND_MAGIC`; reading it from there (instead of a saturating
+/// float-to-int cast) keeps the callers vectorisable.
+#[inline(always)]
+fn nearest_pow2(x: f32) -> (f32, f32) {
+    let shifted = x + ROUND_MAGIC;
+    let ni = shifted.to_bits() as i32 - ROUND_MAGIC.to_bits() as i32;
+    (
+        shifted - ROUND_MAGIC,
+        f32::from_bits(((ni + 127) << 23) as u32),
+    )
 }
 
 /// [`exp`] on 16 lanes: the same clamp, range reduction (with FMAs) and polynomial, with
@@ -70,12 +79,10 @@ const EXP2_POLY: [f32; 7] = [
 #[inline(always)]
 pub(crate) fn exp2(x: f32) -> f32 {
     let x = x.clamp(-126.0, 127.0);
-    let shifted = x + ROUND_MAGIC;
-    let n = shifted - ROUND_MAGIC;
-    let ni = shifted.to_bits() as i32 - ROUND_MAGIC.to_bits() as i32;
+    let (n, scale) = nearest_pow2(x);
     let r = x - n;
     let p = EXP2_POLY[1..].iter().fold(EXP2_POLY[0], |p, &k| p * r + k);
-    p * f32::from_bits(((ni + 127) << 23) as u32)
+    p * scale
 }
 
 /// `2^x` on 16 lanes, relative error below 2e-7 (Cephes' exp2f polynomial on
@@ -301,28 +308,42 @@ mod tests {
         assert!(exp(f32::NAN).is_nan());
     }
 
+    /// `f` on every value of `xs`, 16 lanes at a time; None (with a note) without AVX-512F.
     #[cfg(target_arch = "x86_64")]
-    #[test]
-    fn exp16_matches_f64() {
+    fn on_lanes(
+        f: unsafe fn(std::arch::x86_64::__m512) -> std::arch::x86_64::__m512,
+        xs: &[f32],
+    ) -> Option<Vec<f32>> {
         use std::arch::x86_64::*;
         if !std::arch::is_x86_feature_detected!("avx512f") {
             eprintln!("skipped: no AVX-512F on this CPU");
-            return;
+            return None;
         }
-        let xs: Vec<f32> = grid(-87.0, 88.0, 200_000)
-            .chain([f32::NEG_INFINITY, -1e30, 1e30, 0.0, -0.0])
-            .collect();
+        let mut out = Vec::with_capacity(xs.len());
         for chunk in xs.chunks(16) {
             let mut lanes = [0.0f32; 16];
             lanes[..chunk.len()].copy_from_slice(chunk);
             let mut got = [0.0f32; 16];
-            // SAFETY: AVX-512F was detected above.
-            unsafe { _mm512_storeu_ps(got.as_mut_ptr(), exp16(_mm512_loadu_ps(lanes.as_ptr()))) };
-            for (&x, &y) in lanes.iter().zip(&got) {
-                let want = (x.clamp(-87.0, 88.0) as f64).exp();
-                let rel = ((y as f64 - want) / want).abs();
-                assert!(rel < 2e-7, "exp16({x}) = {y}, rel error {rel}");
-            }
+            // SAFETY: AVX-512F was detected above, and `f` needs nothing more.
+            unsafe { _mm512_storeu_ps(got.as_mut_ptr(), f(_mm512_loadu_ps(lanes.as_ptr()))) };
+            out.extend_from_slice(&got[..chunk.len()]);
+        }
+        Some(out)
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[test]
+    fn exp16_matches_f64() {
+        let xs: Vec<f32> = grid(-87.0, 88.0, 200_000)
+            .chain([f32::NEG_INFINITY, -1e30, 1e30, 0.0, -0.0])
+            .collect();
+        let Some(got) = on_lanes(exp16, &xs) else {
+            return;
+        };
+        for (&x, &y) in xs.iter().zip(&got) {
+            let want = (x.clamp(-87.0, 88.0) as f64).exp();
+            let rel = ((y as f64 - want) / want).abs();
+            assert!(rel < 2e-7, "exp16({x}) = {y}, rel error {rel}");
         }
     }
 
@@ -340,36 +361,21 @@ mod tests {
     #[cfg(target_arch = "x86_64")]
     #[test]
     fn exp2_16_matches_f64() {
-        use std::arch::x86_64::*;
-        if !std::arch::is_x86_feature_detected!("avx512f") {
-            eprintln!("skipped: no AVX-512F on this CPU");
-            return;
-        }
         let xs: Vec<f32> = grid(-127.0, 127.0, 300_000)
             .chain(grid(-1.0, 1.0, 10_001))
             .chain([0.0, -0.0, -0.5, 0.5, 127.5])
             .collect();
-        for chunk in xs.chunks(16) {
-            let mut lanes = [0.0f32; 16];
-            lanes[..chunk.len()].copy_from_slice(chunk);
-            let mut got = [0.0f32; 16];
-            // SAFETY: AVX-512F was detected above.
-            unsafe { _mm512_storeu_ps(got.as_mut_ptr(), exp2_16(_mm512_loadu_ps(lanes.as_ptr()))) };
-            for (&x, &y) in lanes.iter().zip(&got) {
-                let want = (x as f64).exp2();
-                let rel = ((y as f64 - want) / want).abs();
-                assert!(rel < 2e-7, "exp2_16({x}) = {y}, rel error {rel}");
-            }
+        let Some(got) = on_lanes(exp2_16, &xs) else {
+            return;
+        };
+        for (&x, &y) in xs.iter().zip(&got) {
+            let want = (x as f64).exp2();
+            let rel = ((y as f64 - want) / want).abs();
+            assert!(rel < 2e-7, "exp2_16({x}) = {y}, rel error {rel}");
         }
         let special = [f32::NEG_INFINITY, -1e30, 200.0, f32::NAN];
-        let mut lanes = [0.0f32; 16];
-        lanes[..4].copy_from_slice(&special);
-        let mut got = [0.0f32; 16];
-        // SAFETY: as above.
-        unsafe { _mm512_storeu_ps(got.as_mut_ptr(), exp2_16(_mm512_loadu_ps(lanes.as_ptr()))) };
-        assert_eq!(got[0], 2f32.powi(-127));
-        assert_eq!(got[1], 2f32.powi(-127));
-        assert_eq!(got[2], f32::INFINITY);
+        let got = on_lanes(exp2_16, &special).expect("AVX-512F, checked above");
+        assert_eq!(got[..3], [2f32.powi(-127), 2f32.powi(-127), f32::INFINITY]);
         assert!(got[3].is_nan());
     }
 
