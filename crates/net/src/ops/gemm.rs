@@ -315,6 +315,8 @@ unsafe fn kernel_portable(
 
 /// AVX-512 micro-kernel over the first `R` rows of a panel: up to 6 x 64 accumulators in 24
 /// registers, B rows loaded, A broadcast. Rows from `R` on are neither computed nor stored.
+/// With `PREFETCH`, each step also asks for one line from `prefetch` on into L2 (any
+/// address: prefetches never fault).
 ///
 /// # Safety
 /// The CPU must support AVX-512F; `c + r * ldc + q` must be valid for `r < mr.min(R)`, `q < nr`.
