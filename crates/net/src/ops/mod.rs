@@ -110,8 +110,9 @@ impl Linear {
     pub fn new(weight: &[f32], bias: Vec<f32>) -> Linear {
         let n = bias.len();
         let k = weight.len() / n;
-        // A Buf: packed B is the operand the kernel loads in full vectors, so it starts on a line.
-        let mut packed = Buf::zeroed(gemm::packed_b_len(k, n));
+        // A Buf: packed B is the operand the kernel loads in full vectors, so it starts on a
+        // line; pack_b writes every value, padding included.
+        let mut packed = Buf::overwritten(gemm::packed_b_len(k, n));
         gemm::pack_b(MatRef::transposed(weight, k), k, n, &mut packed);
         Linear {
             weight: packed,

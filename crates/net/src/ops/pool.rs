@@ -32,8 +32,11 @@ pub(crate) struct Buf {
 impl Buf {
     /// `len` zeros, reusing a cached buffer of a fitting capacity when there is one.
     pub fn zeroed(len: usize) -> Buf {
-        let mut b = Self::overwritten(len);
-        b.fill(0.0);
+        let (mut b, recycled) = Self::window(len);
+        // Fresh storage comes zeroed from the allocator (lazily, page by page).
+        if recycled {
+            b.fill(0.0);
+        }
         b
     }
 
@@ -41,14 +44,22 @@ impl Buf {
     /// recycled buffer keeps its stale contents instead of being cleared, which saves a
     /// memset of every activation per forward pass; fresh storage is zeroed.
     pub fn overwritten(len: usize) -> Buf {
+        Self::window(len).0
+    }
+
+    /// A line-aligned window of `len` values over recycled storage (stale contents, and
+    /// `true`) or fresh zeroed storage (`false`).
+    fn window(len: usize) -> (Buf, bool) {
         let padded = len + LINE_FLOATS - 1;
-        let mut store = Self::recycled(padded).unwrap_or_else(|| vec![0.0; padded]);
+        let recycled = Self::recycled(padded);
+        let was_recycled = recycled.is_some();
+        let mut store = recycled.unwrap_or_else(|| vec![0.0; padded]);
         if store.len() < padded {
             store.resize(padded, 0.0);
         }
         // At most LINE_FLOATS - 1 for 4-byte aligned storage, so the window fits.
         let start = store.as_ptr().align_offset(LINE_FLOATS * 4);
-        Buf { store, start, len }
+        (Buf { store, start, len }, was_recycled)
     }
 
     /// A cached buffer of a fitting capacity, contents as left by its last user.
