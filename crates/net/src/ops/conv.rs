@@ -151,7 +151,7 @@ impl Conv2d {
             #[cfg(target_arch = "x86_64")]
             Method::Winograd(wg) => {
                 let dst = SharedOut(out.as_mut_ptr());
-                return winograd_bands(x, |ty0, ty1| {
+                return winograd_bands(wg, x, |ty0, ty1| {
                     // SAFETY: AVX-512F was detected when `wg` was built; the band writes
                     // rows [2 ty0, 2 ty1) of each output plane, inside `out` (size checked
                     // above) and disjoint from every other band's.
@@ -189,7 +189,7 @@ impl Conv2d {
             #[cfg(target_arch = "x86_64")]
             Method::Winograd(wg) => {
                 let bias = self.bias.as_deref();
-                return winograd_bands(x, |ty0, ty1| {
+                return winograd_bands(wg, x, |ty0, ty1| {
                     let rows = (2 * ty1).min(oh) - 2 * ty0;
                     // The band's tile; `with_scratch` is taken by the band itself.
                     let mut tile = Buf::overwritten(self.cout * rows * ow);
@@ -300,9 +300,9 @@ impl Conv2d {
 
 /// Runs `band(ty0, ty1)` over the tile-row bands of a Winograd convolution of `x`, in parallel.
 #[cfg(target_arch = "x86_64")]
-fn winograd_bands(x: &Planes, band: impl Fn(usize, usize) + Sync) {
+fn winograd_bands(wg: &Winograd, x: &Planes, band: impl Fn(usize, usize) + Sync) {
     let tile_rows = x.h.div_ceil(2);
-    let (rows, _) = Winograd::band_geometry(x.w);
+    let (rows, _) = wg.band_geometry(x.w);
     // Small maps: at least two bands per thread.
     let rows = rows
         .min(tile_rows.div_ceil(2 * rayon::current_num_threads()))

@@ -17,9 +17,10 @@ use super::Planes;
 const POINTS: usize = 16;
 /// Tiles per vector.
 const LANES: usize = 16;
-/// Target number of tiles per band: the 16 transformed input and product matrices of a
-/// band (about 2 x 16 x 64 x 384 floats for 64 channels) stay within L2.
-const BAND_TILES: usize = 384;
+/// Floats of transformed inputs and products per band (1 MB): with the band's input rows
+/// they stay within a 2 MB L2 (64-channel bands of 384 tiles, 3 MB, made the fusion blocks
+/// 15-20 % slower).
+const BAND_FLOATS: usize = 256 * 1024;
 
 /// The weight of a 3x3 convolution, transformed (`G g G^T`) and packed once at load as the
 /// left operands of the 16 GEMMs.
@@ -68,9 +69,10 @@ impl Winograd {
 
     /// Tile rows per band for an input of width `w`, and the tiles per row (rounded up to
     /// whole vectors; the extra tiles read zeros and are not stored).
-    pub fn band_geometry(w: usize) -> (usize, usize) {
+    pub fn band_geometry(&self, w: usize) -> (usize, usize) {
         let row_tiles = w.div_ceil(2).div_ceil(LANES) * LANES;
-        ((BAND_TILES / row_tiles).max(1), row_tiles)
+        let tiles = BAND_FLOATS / (POINTS * (self.cin + self.cout));
+        ((tiles / row_tiles).max(1), row_tiles)
     }
 
     /// Output rows `2 ty0 .. min(2 ty1, h)` of the convolution of `x` (ReLU'd on the fly
@@ -95,7 +97,7 @@ impl Winograd {
     ) {
         assert_eq!(x.c, self.cin, "conv input channels");
         assert!(ty0 < ty1 && 2 * ty0 < x.h, "band inside the output");
-        let (_, row_tiles) = Winograd::band_geometry(x.w);
+        let (_, row_tiles) = self.band_geometry(x.w);
         let nt = (ty1 - ty0) * row_tiles;
         let (v_len, m_len) = (packed_b_len(self.cin, nt), self.cout * nt);
         with_scratch(POINTS * v_len, POINTS * m_len, |v, m| {
