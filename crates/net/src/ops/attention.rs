@@ -15,6 +15,8 @@ use super::{Buf, SharedOut};
 
 /// Keys per score tile (whole A panels): `KEY_BLOCK x NR` scores stay in L2.
 const KEY_BLOCK: usize = 85 * MR;
+/// Token rows per task of the split into per-head matrices.
+const SPLIT_ROWS: usize = 64;
 
 /// `qkv`: `[t, 3 d]` (q, k, v column blocks, head `h` owning columns `h d_h..`);
 /// `out`: `[t, d]`, heads concatenated. Parallel over heads (packing) and query blocks.
@@ -31,6 +33,34 @@ fn attention_blocked(qkv: &[f32], t: usize, d: usize, heads: usize, out: &mut [f
     );
     let dh = d / heads;
     let row = 3 * d;
+    // q, k and v of each head as contiguous `[t, dh]` matrices, `[3][heads][t][dh]`: one
+    // sequential pass over qkv, after which every read below is sequential too. Read in
+    // place, a head's values are `3 d` floats apart, no hardware prefetcher follows that
+    // stride, and packing and query loads waited on every line (attention phase 674 -> 653
+    // ms on 1 thread, 343 -> 327 on 2, interleaved A/B).
+    let mut split = Buf::overwritten(3 * t * d);
+    let at = |part: usize, h: usize, i: usize| ((part * heads + h) * t + i) * dh;
+    {
+        let dst = SharedOut(split.as_mut_ptr());
+        (0..t.div_ceil(SPLIT_ROWS))
+            .into_par_iter()
+            .for_each(|chunk| {
+                for i in chunk * SPLIT_ROWS..t.min((chunk + 1) * SPLIT_ROWS) {
+                    for (j, src) in qkv[i * row..][..row].chunks_exact(dh).enumerate() {
+                        // SAFETY: row i of part j / heads, head j % heads: `dh` values inside
+                        // `split` (3 t d), written by this task only; `split` outlives the loop.
+                        unsafe {
+                            std::slice::from_raw_parts_mut(
+                                dst.get().add(at(j / heads, j % heads, i)),
+                                dh,
+                            )
+                            .copy_from_slice(src)
+                        };
+                    }
+                }
+            });
+    }
+    let split = &split[..];
     // Per head and key block: K (`nk x dh`) then V^T (`dh x nk`), as packed left operands.
     let half = |k0: usize| packed_a_len(bk.min(t - k0), dh).max(packed_a_len(dh, bk.min(t - k0)));
     let head_len: usize = (0..t).step_by(bk).map(|k0| 2 * half(k0)).sum();
@@ -45,8 +75,8 @@ fn attention_blocked(qkv: &[f32], t: usize, d: usize, heads: usize, out: &mut [f
                 let (k, vt) = block.split_at_mut(half(k0));
                 pack_a(
                     MatRef {
-                        data: &qkv[k0 * row + d + h * dh..],
-                        rs: row,
+                        data: &split[at(1, h, k0)..],
+                        rs: dh,
                         cs: 1,
                     },
                     nk,
@@ -55,9 +85,9 @@ fn attention_blocked(qkv: &[f32], t: usize, d: usize, heads: usize, out: &mut [f
                 );
                 pack_a(
                     MatRef {
-                        data: &qkv[k0 * row + 2 * d + h * dh..],
+                        data: &split[at(2, h, k0)..],
                         rs: 1,
-                        cs: row,
+                        cs: dh,
                     },
                     dh,
                     nk,
@@ -91,7 +121,7 @@ fn attention_blocked(qkv: &[f32], t: usize, d: usize, heads: usize, out: &mut [f
             for c in 0..NR {
                 let steps = q.chunks_exact_mut(NR);
                 if c < nq {
-                    let src = &qkv[(q0 + c) * row + h * dh..][..dh];
+                    let src = &split[at(0, h, q0 + c)..][..dh];
                     steps.zip(src).for_each(|(step, &x)| step[c] = x * scale);
                 } else {
                     steps.for_each(|step| step[c] = 0.0);
