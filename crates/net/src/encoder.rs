@@ -61,6 +61,7 @@ fn linear(vb: &mut Scope, name: &str, out: usize, inp: usize) -> Result<Linear> 
 /// Working buffers of the blocks, allocated once per forward pass.
 struct Buffers {
     normed: Buf,
+    /// q, k and v per head, `[3][heads][t][d_h]` (the attention's layout).
     qkv: Buf,
     heads: Buf,
 }
@@ -163,7 +164,8 @@ impl Encoder {
         let t = z.len() / d;
         trace.timed(Phase::EncoderOther, || b.norm1.forward(z, &mut buf.normed));
         trace.timed(Phase::Attention, || {
-            b.qkv.forward(&buf.normed, &mut buf.qkv, Epilogue::Store);
+            b.qkv
+                .forward_parts(&buf.normed, &mut buf.qkv, d / self.heads);
             attention(&buf.qkv, t, d, self.heads, &mut buf.heads);
             b.proj.forward(&buf.heads, z, Epilogue::AddScaled(&b.ls1));
         });

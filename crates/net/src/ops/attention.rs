@@ -15,11 +15,13 @@ use super::{Buf, SharedOut};
 
 /// Keys per score tile (whole A panels): `KEY_BLOCK x NR` scores stay in L2.
 const KEY_BLOCK: usize = 85 * MR;
-/// Token rows per task of the split into per-head matrices.
-const SPLIT_ROWS: usize = 64;
 
-/// `qkv`: `[t, 3 d]` (q, k, v column blocks, head `h` owning columns `h d_h..`);
-/// `out`: `[t, d]`, heads concatenated. Parallel over heads (packing) and query blocks.
+/// `qkv`: q, k and v of every head as contiguous `[t, d_h]` matrices, `[3][heads][t][d_h]`
+/// (what [`super::Linear::forward_parts`] writes with parts of `d_h`: read from a `[t, 3 d]`
+/// matrix, a head's values are `3 d` floats apart, a stride no hardware prefetcher follows,
+/// and packing and query loads waited on every line: attention phase 674 -> 653 ms on 1
+/// thread, 343 -> 327 on 2); `out`: `[t, d]`, heads concatenated. Parallel over heads
+/// (packing) and query blocks.
 pub(crate) fn attention(qkv: &[f32], t: usize, d: usize, heads: usize, out: &mut [f32]) {
     attention_blocked(qkv, t, d, heads, out, KEY_BLOCK);
 }
@@ -32,35 +34,7 @@ fn attention_blocked(qkv: &[f32], t: usize, d: usize, heads: usize, out: &mut [f
         "heads divide width; key block of whole panels"
     );
     let dh = d / heads;
-    let row = 3 * d;
-    // q, k and v of each head as contiguous `[t, dh]` matrices, `[3][heads][t][dh]`: one
-    // sequential pass over qkv, after which every read below is sequential too. Read in
-    // place, a head's values are `3 d` floats apart, no hardware prefetcher follows that
-    // stride, and packing and query loads waited on every line (attention phase 674 -> 653
-    // ms on 1 thread, 343 -> 327 on 2, interleaved A/B).
-    let mut split = Buf::overwritten(3 * t * d);
     let at = |part: usize, h: usize, i: usize| ((part * heads + h) * t + i) * dh;
-    {
-        let dst = SharedOut(split.as_mut_ptr());
-        (0..t.div_ceil(SPLIT_ROWS))
-            .into_par_iter()
-            .for_each(|chunk| {
-                for i in chunk * SPLIT_ROWS..t.min((chunk + 1) * SPLIT_ROWS) {
-                    for (j, src) in qkv[i * row..][..row].chunks_exact(dh).enumerate() {
-                        // SAFETY: row i of part j / heads, head j % heads: `dh` values inside
-                        // `split` (3 t d), written by this task only; `split` outlives the loop.
-                        unsafe {
-                            std::slice::from_raw_parts_mut(
-                                dst.get().add(at(j / heads, j % heads, i)),
-                                dh,
-                            )
-                            .copy_from_slice(src)
-                        };
-                    }
-                }
-            });
-    }
-    let split = &split[..];
     // Per head and key block: K (`nk x dh`) then V^T (`dh x nk`), as packed left operands.
     let half = |k0: usize| packed_a_len(bk.min(t - k0), dh).max(packed_a_len(dh, bk.min(t - k0)));
     let head_len: usize = (0..t).step_by(bk).map(|k0| 2 * half(k0)).sum();
@@ -75,7 +49,7 @@ fn attention_blocked(qkv: &[f32], t: usize, d: usize, heads: usize, out: &mut [f
                 let (k, vt) = block.split_at_mut(half(k0));
                 pack_a(
                     MatRef {
-                        data: &split[at(1, h, k0)..],
+                        data: &qkv[at(1, h, k0)..],
                         rs: dh,
                         cs: 1,
                     },
@@ -85,7 +59,7 @@ fn attention_blocked(qkv: &[f32], t: usize, d: usize, heads: usize, out: &mut [f
                 );
                 pack_a(
                     MatRef {
-                        data: &split[at(2, h, k0)..],
+                        data: &qkv[at(2, h, k0)..],
                         rs: 1,
                         cs: dh,
                     },
@@ -121,7 +95,7 @@ fn attention_blocked(qkv: &[f32], t: usize, d: usize, heads: usize, out: &mut [f
             for c in 0..NR {
                 let steps = q.chunks_exact_mut(NR);
                 if c < nq {
-                    let src = &split[at(0, h, q0 + c)..][..dh];
+                    let src = &qkv[at(0, h, q0 + c)..][..dh];
                     steps.zip(src).for_each(|(step, &x)| step[c] = x * scale);
                 } else {
                     steps.for_each(|step| step[c] = 0.0);
@@ -273,7 +247,20 @@ mod tests {
     use super::*;
     use crate::ops::testutil::{assert_close, random};
 
-    /// Plain attention in f64: full score matrix, max-subtracted softmax per row.
+    /// `[t, 3 d]` rows to the `[3][heads][t][d_h]` layout the attention takes.
+    fn parts(qkv: &[f32], t: usize, d: usize, heads: usize) -> Vec<f32> {
+        let dh = d / heads;
+        let mut out = vec![0.0; qkv.len()];
+        for (i, row) in qkv.chunks_exact(3 * d).enumerate() {
+            for (j, values) in row.chunks_exact(dh).enumerate() {
+                out[(j * t + i) * dh..][..dh].copy_from_slice(values);
+            }
+        }
+        out
+    }
+
+    /// Plain attention in f64 on `[t, 3 d]` rows: full score matrix, max-subtracted softmax
+    /// per row.
     fn naive(qkv: &[f32], t: usize, d: usize, heads: usize) -> Vec<f32> {
         let dh = d / heads;
         let at = |r: usize, c: usize| qkv[r * 3 * d + c] as f64;
@@ -316,7 +303,7 @@ mod tests {
                 .map(|v| v * spread)
                 .collect();
             let mut out = vec![0.0; t * d];
-            attention_blocked(&qkv, t, d, heads, &mut out, bk);
+            attention_blocked(&parts(&qkv, t, d, heads), t, d, heads, &mut out, bk);
             // Scores reach ~50 here, so exp carries ~50 ulp of relative error.
             assert_close(
                 &out,
@@ -354,7 +341,7 @@ mod tests {
         let (t, d, heads) = (600, 8, 2);
         let qkv = random(t * 3 * d, 99);
         let mut out = vec![0.0; t * d];
-        attention(&qkv, t, d, heads, &mut out);
+        attention(&parts(&qkv, t, d, heads), t, d, heads, &mut out);
         assert_close(
             &out,
             &naive(&qkv, t, d, heads),

@@ -72,26 +72,34 @@ pub(crate) enum Epilogue<'a> {
 /// Most rows per parallel task of a [`Linear`] (a multiple of the micro-tile height).
 const ROW_BLOCK: usize = 16 * gemm::MR;
 
-/// Runs `f(first_row, block)` in parallel on row blocks of `out` (rows of `width`): whole
-/// micro-panels, at most [`ROW_BLOCK`] rows each, in a number of blocks that is a multiple
-/// of the pool's threads, so that every thread gets the same rows (1814 tokens are 19
-/// blocks of 96 rows, 10 and 9 on 2 threads; as 20 blocks of about 91 rows they split
-/// evenly). The grouping of rows does not change any row's arithmetic.
-fn for_each_row_block(out: &mut [f32], width: usize, f: impl Fn(usize, &mut [f32]) + Sync) {
-    let rows = out.len() / width;
-    assert_eq!(rows * width, out.len(), "whole rows");
+/// Runs `f(r0, r1)` in parallel on row ranges of `rows` rows: whole micro-panels, at most
+/// [`ROW_BLOCK`] rows each, in a number of ranges that is a multiple of the pool's threads,
+/// so that every thread gets the same rows (1814 tokens are 19 blocks of 96 rows, 10 and 9
+/// on 2 threads; as 20 blocks of about 91 rows they split evenly). The grouping of rows
+/// does not change any row's arithmetic.
+fn for_each_row_range(rows: usize, f: impl Fn(usize, usize) + Sync) {
     if rows == 0 {
         return;
     }
     let panels = rows.div_ceil(gemm::MR);
     let threads = rayon::current_num_threads();
     let blocks = (panels.div_ceil(ROW_BLOCK / gemm::MR).div_ceil(threads) * threads).min(panels);
-    let dst = SharedOut(out.as_mut_ptr());
     (0..blocks).into_par_iter().for_each(|b| {
         let r0 = b * panels / blocks * gemm::MR;
         let r1 = ((b + 1) * panels / blocks * gemm::MR).min(rows);
-        // SAFETY: the blocks' row ranges [r0, r1) partition 0..rows, so every task gets a
-        // disjoint part of `out`, which outlives the parallel loop.
+        f(r0, r1);
+    });
+}
+
+/// [`for_each_row_range`] handing `f(first_row, block)` the block's rows of `out` (rows of
+/// `width`).
+fn for_each_row_block(out: &mut [f32], width: usize, f: impl Fn(usize, &mut [f32]) + Sync) {
+    let rows = out.len() / width;
+    assert_eq!(rows * width, out.len(), "whole rows");
+    let dst = SharedOut(out.as_mut_ptr());
+    for_each_row_range(rows, |r0, r1| {
+        // SAFETY: the ranges [r0, r1) partition 0..rows, so every task gets a disjoint part
+        // of `out`, which outlives the parallel loop.
         let block =
             unsafe { std::slice::from_raw_parts_mut(dst.get().add(r0 * width), (r1 - r0) * width) };
         f(r0, block);
@@ -136,6 +144,41 @@ impl Linear {
             let x = &x[r0 * self.k..][..m * self.k];
             scratch::with_scratch(self.block_scratch(m, epilogue), 0, |s, _| {
                 self.block(x, out, epilogue, s)
+            });
+        });
+    }
+
+    /// `x[rows, in] W^T + b` with its output columns split into matrices of `part` columns:
+    /// `out` is `[out / part][rows][part]`, column `j part + c` of row `r` at
+    /// `(j rows + r) part + c`. The attention reads each head's q, k and v in this layout
+    /// as contiguous matrices; each row block is rearranged while it is in cache.
+    pub fn forward_parts(&self, x: &[f32], out: &mut [f32], part: usize) {
+        let n = self.out_dim();
+        let rows = x.len() / self.k;
+        assert!(
+            part > 0 && n.is_multiple_of(part) && out.len() == rows * n,
+            "linear parts output size"
+        );
+        let dst = SharedOut(out.as_mut_ptr());
+        for_each_row_range(rows, |r0, r1| {
+            let m = r1 - r0;
+            let x = &x[r0 * self.k..][..m * self.k];
+            let work = self.block_scratch(m, Epilogue::Store);
+            scratch::with_scratch(m * n, work, |product, s| {
+                self.block(x, product, Epilogue::Store, s);
+                for (r, row) in product.chunks_exact(n).enumerate() {
+                    for (j, values) in row.chunks_exact(part).enumerate() {
+                        // SAFETY: row r0 + r of part matrix j: `part` values inside `out`
+                        // (checked above), in this task's rows only; `out` outlives the loop.
+                        unsafe {
+                            std::slice::from_raw_parts_mut(
+                                dst.get().add((j * rows + r0 + r) * part),
+                                part,
+                            )
+                            .copy_from_slice(values)
+                        };
+                    }
+                }
             });
         });
     }
@@ -280,6 +323,27 @@ mod tests {
             .iter()
             .zip(&one)
             .all(|(a, b)| a.to_bits() == b.to_bits())));
+    }
+
+    #[test]
+    fn linear_parts_rearrange_the_plain_output() {
+        let (rows, k, n, part) = (2 * ROW_BLOCK + 5, 9, 12, 4);
+        let x = random(rows * k, 51);
+        let lin = Linear::new(&random(n * k, 52), random(n, 53));
+        let mut plain = vec![0.0; rows * n];
+        lin.forward(&x, &mut plain, Epilogue::Store);
+        let mut parts = vec![f32::NAN; rows * n];
+        lin.forward_parts(&x, &mut parts, part);
+        for r in 0..rows {
+            for c in 0..n {
+                let (j, e) = (c / part, c % part);
+                assert_eq!(
+                    parts[(j * rows + r) * part + e].to_bits(),
+                    plain[r * n + c].to_bits(),
+                    "row {r} column {c}"
+                );
+            }
+        }
     }
 
     #[test]
