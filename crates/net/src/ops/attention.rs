@@ -316,24 +316,35 @@ mod tests {
 
     #[test]
     fn softmax_paths_agree() {
-        // Two key blocks of 7 rows, peaked scores, a first block from the initial state.
-        let scores: Vec<f32> = random(2 * 7 * NR, 21).iter().map(|v| 30.0 * v).collect();
-        type Softmax = fn(&mut [f32], &mut [f32], &mut [f32], &mut [f32]);
-        let run = |f: Softmax| {
-            let (mut max, mut sum, mut rescale) = ([f32::NEG_INFINITY; NR], [0.0; NR], [0.0; NR]);
-            let mut tile = scores.clone();
-            let mut seen = Vec::new();
-            for block in tile.chunks_exact_mut(7 * NR) {
-                f(block, &mut max, &mut sum, &mut rescale);
-                seen.extend_from_slice(&rescale);
+        // Two key blocks of 7 rows, a first block from the initial state; peaked scores, and
+        // scores spread so widely that most terms fall below the flush to exact zeros.
+        for spread in [30.0, 400.0] {
+            let scores: Vec<f32> = random(2 * 7 * NR, 21).iter().map(|v| spread * v).collect();
+            type Softmax = fn(&mut [f32], &mut [f32], &mut [f32], &mut [f32]);
+            let run = |f: Softmax| {
+                let (mut max, mut sum, mut rescale) =
+                    ([f32::NEG_INFINITY; NR], [0.0; NR], [0.0; NR]);
+                let mut tile = scores.clone();
+                let mut seen = Vec::new();
+                for block in tile.chunks_exact_mut(7 * NR) {
+                    f(block, &mut max, &mut sum, &mut rescale);
+                    seen.extend_from_slice(&rescale);
+                }
+                seen.extend_from_slice(&sum);
+                (tile, seen)
+            };
+            let (want_tile, want_stats) = run(online_softmax_portable);
+            let (tile, stats) = run(online_softmax);
+            assert_close(&tile, &want_tile, 3e-7, "softmax probabilities");
+            assert_close(&stats, &want_stats, 3e-7, "softmax rescale and sums");
+            // No subnormal probability reaches the AV product.
+            assert!(tile
+                .iter()
+                .all(|p| *p == 0.0 || p.abs() >= f32::MIN_POSITIVE));
+            if spread > 100.0 {
+                assert!(tile.iter().filter(|&&p| p == 0.0).count() > tile.len() / 2);
             }
-            seen.extend_from_slice(&sum);
-            (tile, seen)
-        };
-        let (want_tile, want_stats) = run(online_softmax_portable);
-        let (tile, stats) = run(online_softmax);
-        assert_close(&tile, &want_tile, 3e-7, "softmax probabilities");
-        assert_close(&stats, &want_stats, 3e-7, "softmax rescale and sums");
+        }
     }
 
     #[test]

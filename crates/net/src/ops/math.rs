@@ -74,22 +74,33 @@ const EXP2_POLY: [f32; 7] = [
     1.0,
 ];
 
-/// `2^x` in f32, the scalar twin of [`exp2_16`] (same reduction and polynomial); `x` is
-/// clamped to `[-126, 127]`, NaN stays NaN.
+/// Below this, [`exp2`] and [`exp2_16`] return exactly 0: a softmax term under 2^-64 of
+/// the largest one changes no f32 sum of up to 2^40 terms, and as an exact zero it keeps
+/// the products `P V` free of subnormal operands and results, which cost the FMA a
+/// microcode assist each (a layer of attention with scores spread over hundreds: 3.5 s
+/// instead of 30 ms).
+pub(crate) const EXP2_FLUSH: f32 = -64.0;
+
+/// `2^x` in f32, the scalar twin of [`exp2_16`] (same reduction and polynomial): 0 for
+/// `x < EXP2_FLUSH` (also `-inf`), `x` clamped to 127 above, NaN stays NaN.
 #[inline(always)]
 pub(crate) fn exp2(x: f32) -> f32 {
-    let x = x.clamp(-126.0, 127.0);
-    let (n, scale) = nearest_pow2(x);
-    let r = x - n;
+    let xc = x.clamp(EXP2_FLUSH, 127.0);
+    let (n, scale) = nearest_pow2(xc);
+    let r = xc - n;
     let p = EXP2_POLY[1..].iter().fold(EXP2_POLY[0], |p, &k| p * r + k);
-    p * scale
+    if x < EXP2_FLUSH {
+        0.0
+    } else {
+        p * scale
+    }
 }
 
 /// `2^x` on 16 lanes, relative error below 2e-7 (Cephes' exp2f polynomial on
 /// `[-1/2, 1/2]`), for the attention softmax, whose scores are kept in base 2: a third
 /// fewer instructions than [`exp16`], as the range reduction needs no `ln 2` split and
-/// there is no upper clamp (large `x` give `inf`, as they should). `x < -127` (also `-inf`)
-/// gives `2^-127`, which is 0 beside any softmax term; NaN stays NaN.
+/// there is no upper clamp (large `x` give `inf`, as they should). `x < EXP2_FLUSH` (also
+/// `-inf`) gives 0; NaN stays NaN.
 ///
 /// # Safety
 /// The CPU must support AVX-512F.
@@ -99,14 +110,16 @@ pub(crate) fn exp2(x: f32) -> f32 {
 pub(crate) unsafe fn exp2_16(x: std::arch::x86_64::__m512) -> std::arch::x86_64::__m512 {
     use std::arch::x86_64::*;
     let c = _mm512_set1_ps;
+    // An ordered compare: NaN is kept.
+    let keep = _mm512_cmp_ps_mask::<_CMP_NLT_UQ>(x, c(EXP2_FLUSH));
     // max returns its second operand when one is NaN, so NaN passes through.
-    let x = _mm512_max_ps(c(-127.0), x);
+    let x = _mm512_max_ps(c(EXP2_FLUSH), x);
     let n = _mm512_roundscale_ps::<{ _MM_FROUND_TO_NEAREST_INT | _MM_FROUND_NO_EXC }>(x);
     let r = _mm512_sub_ps(x, n);
     let p = EXP2_POLY[1..]
         .iter()
         .fold(c(EXP2_POLY[0]), |p, &k| _mm512_fmadd_ps(p, r, c(k)));
-    _mm512_scalef_ps(p, n)
+    _mm512_maskz_scalef_ps(keep, p, n)
 }
 
 /// Below this |a|, erf is an odd polynomial; above, `1 - exp(q(|a|))`.
@@ -349,19 +362,21 @@ mod tests {
 
     #[test]
     fn exp2_matches_f64() {
-        for x in grid(-126.0, 127.0, 400_001).chain(grid(-1.0, 1.0, 10_001)) {
+        for x in grid(EXP2_FLUSH as f64, 127.0, 400_001).chain(grid(-1.0, 1.0, 10_001)) {
             let want = (x as f64).exp2();
             let rel = ((exp2(x) as f64 - want) / want).abs();
             assert!(rel < 2e-7, "exp2({x}) rel error {rel}");
         }
-        assert_eq!(exp2(f32::NEG_INFINITY), 2f32.powi(-126));
+        for x in [f32::NEG_INFINITY, -1e30, -130.0, EXP2_FLUSH - 1e-5] {
+            assert_eq!(exp2(x).to_bits(), 0, "exp2({x}) is +0");
+        }
         assert!(exp2(f32::NAN).is_nan());
     }
 
     #[cfg(target_arch = "x86_64")]
     #[test]
     fn exp2_16_matches_f64() {
-        let xs: Vec<f32> = grid(-127.0, 127.0, 300_000)
+        let xs: Vec<f32> = grid(EXP2_FLUSH as f64, 127.0, 300_000)
             .chain(grid(-1.0, 1.0, 10_001))
             .chain([0.0, -0.0, -0.5, 0.5, 127.5])
             .collect();
@@ -373,10 +388,18 @@ mod tests {
             let rel = ((y as f64 - want) / want).abs();
             assert!(rel < 2e-7, "exp2_16({x}) = {y}, rel error {rel}");
         }
-        let special = [f32::NEG_INFINITY, -1e30, 200.0, f32::NAN];
+        let special = [
+            f32::NEG_INFINITY,
+            -1e30,
+            -130.0,
+            EXP2_FLUSH - 1e-5,
+            200.0,
+            f32::NAN,
+        ];
         let got = on_lanes(exp2_16, &special).expect("AVX-512F, checked above");
-        assert_eq!(got[..3], [2f32.powi(-127), 2f32.powi(-127), f32::INFINITY]);
-        assert!(got[3].is_nan());
+        assert!(got[..4].iter().all(|y| y.to_bits() == 0), "flushed to +0");
+        assert_eq!(got[4], f32::INFINITY);
+        assert!(got[5].is_nan());
     }
 
     #[test]
