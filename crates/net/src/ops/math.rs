@@ -110,7 +110,7 @@ pub(crate) fn exp2(x: f32) -> f32 {
 pub(crate) unsafe fn exp2_16(x: std::arch::x86_64::__m512) -> std::arch::x86_64::__m512 {
     use std::arch::x86_64::*;
     let c = _mm512_set1_ps;
-    // An ordered compare: NaN is kept.
+    // An unordered compare: NaN is kept.
     let keep = _mm512_cmp_ps_mask::<_CMP_NLT_UQ>(x, c(EXP2_FLUSH));
     // max returns its second operand when one is NaN, so NaN passes through.
     let x = _mm512_max_ps(c(EXP2_FLUSH), x);
@@ -167,8 +167,15 @@ pub(crate) fn erf(a: f32) -> f32 {
     }
 }
 
+/// Below this, [`gelu`] and [`gelu16`] return exactly 0 (the true value is above -6e-23):
+/// the MLP's next product then meets no values so small that `h w` is subnormal, which
+/// costs the FMA a microcode assist (as in the softmax, see [`EXP2_FLUSH`]; an fc2-shaped
+/// GEMM took 0.7 ms on normal inputs, 2.5 ms with one input in 8 at the old tail's
+/// -1e-37, 70 ms with all of them).
+const GELU_FLUSH: f32 = -10.0;
+
 /// Exact (erf) GELU: `0.5 x (1 + erf(x / sqrt 2))`, with `1 + erf` formed without
-/// cancellation for negative `x`.
+/// cancellation for negative `x`; 0 below [`GELU_FLUSH`].
 #[inline(always)]
 pub(crate) fn gelu(x: f32) -> f32 {
     let a = x * std::f32::consts::FRAC_1_SQRT_2;
@@ -181,7 +188,11 @@ pub(crate) fn gelu(x: f32) -> f32 {
     } else {
         2.0 - tail
     };
-    0.5 * x * one_plus_erf
+    if x < GELU_FLUSH {
+        0.0
+    } else {
+        0.5 * x * one_plus_erf
+    }
 }
 
 /// `1 / (1 + e^-v)` without overflow for any `v`.
@@ -285,7 +296,9 @@ pub(crate) unsafe fn gelu16(x: std::arch::x86_64::__m512) -> std::arch::x86_64::
     let large = _mm512_mask_blend_ps(negative, _mm512_sub_ps(c(2.0), tail), tail);
     let inner = _mm512_cmp_ps_mask::<_CMP_LE_OQ>(t, c(ERF_SPLIT));
     let one_plus_erf = _mm512_mask_blend_ps(inner, large, small);
-    _mm512_mul_ps(_mm512_mul_ps(c(0.5), x), one_plus_erf)
+    // An unordered compare: NaN is kept.
+    let keep = _mm512_cmp_ps_mask::<_CMP_NLT_UQ>(x, c(GELU_FLUSH));
+    _mm512_maskz_mul_ps(keep, _mm512_mul_ps(c(0.5), x), one_plus_erf)
 }
 
 multiversion! {
@@ -451,6 +464,16 @@ mod tests {
                 "vs scalar at {x}"
             );
         }
+        // Far tail: exact zeros (never a subnormal), NaN kept, in both versions.
+        let mut tail = vec![GELU_FLUSH - 1e-3, -30.0, -1e30, f32::NEG_INFINITY, f32::NAN];
+        let scalar: Vec<f32> = tail.iter().map(|&x| gelu(x)).collect();
+        gelu_inplace(&mut tail);
+        for got in [tail, scalar] {
+            assert!(got[..4].iter().all(|&y| y == 0.0), "{got:?}");
+            assert!(got[4].is_nan());
+        }
+        let near = gelu(GELU_FLUSH);
+        assert!(near < 0.0 && near.abs() >= f32::MIN_POSITIVE);
     }
 
     #[test]
