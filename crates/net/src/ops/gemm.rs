@@ -227,13 +227,23 @@ pub(crate) unsafe fn gemm_packed_raw(
                 // The next B panel (weights come from L3: without this, each panel's first
                 // call waits for it, -20 % measured) is fetched into L2 while this one is in
                 // use. It is `kc x NR / 16` lines; each call asks for a quarter, `kc` lines.
-                let next = b.as_ptr().wrapping_add(((j + 1) * k + p0) * NR);
+                // After the last panel of the last row group comes the next depth block's
+                // first panel (+1-4 % on the MLP and qkv shapes with weights from L3).
+                let next = if j + 1 < b_panels {
+                    Some(((j + 1) * k + p0) * NR)
+                } else if i0 + MC_PANELS >= panels && p0 + KC < k {
+                    Some((p0 + KC) * NR)
+                } else {
+                    None
+                };
+                let pf_kernels = &kernels[next.is_some() as usize];
+                let next = b.as_ptr().wrapping_add(next.unwrap_or(0));
                 for i in i0..panels.min(i0 + MC_PANELS) {
                     let mr = MR.min(m - i * MR);
                     let ap = &a[(p0 * panels + i * kc) * MR..][..kc * MR];
                     let part = (i - i0) % (NR / 16);
                     let pf = next.wrapping_add(part * kc * 16);
-                    let kernel = kernels[(j + 1 < b_panels) as usize][mr - 1];
+                    let kernel = pf_kernels[mr - 1];
                     kernel(
                         kc,
                         ap,
