@@ -19,8 +19,8 @@ const KEY_BLOCK: usize = 85 * MR;
 /// `qkv`: q, k and v of every head as contiguous `[t, d_h]` matrices, `[3][heads][t][d_h]`
 /// (what [`super::Linear::forward_parts`] writes with parts of `d_h`: read from a `[t, 3 d]`
 /// matrix, a head's values are `3 d` floats apart, a stride no hardware prefetcher follows,
-/// and packing and query loads waited on every line: attention phase 674 -> 653 ms on 1
-/// thread, 343 -> 327 on 2); `out`: `[t, d]`, heads concatenated. Parallel over heads
+/// and packing and query loads waited on every line: splitting it first already took the
+/// attention phase from 674 to 653 ms on 1 thread, 343 to 327 on 2); `out`: `[t, d]`, heads concatenated. Parallel over heads
 /// (packing) and query blocks.
 pub(crate) fn attention(qkv: &[f32], t: usize, d: usize, heads: usize, out: &mut [f32]) {
     attention_blocked(qkv, t, d, heads, out, KEY_BLOCK);

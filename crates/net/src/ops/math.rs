@@ -78,7 +78,7 @@ const EXP2_POLY: [f32; 7] = [
 /// the largest one changes no f32 sum of up to 2^40 terms, and as an exact zero it keeps
 /// the products `P V` free of subnormal operands and results, which cost the FMA a
 /// microcode assist each (a layer of attention with scores spread over hundreds: 3.5 s
-/// instead of 30 ms).
+/// instead of 41 ms).
 pub(crate) const EXP2_FLUSH: f32 = -64.0;
 
 /// `2^x` in f32, the scalar twin of [`exp2_16`] (same reduction and polynomial): 0 for
