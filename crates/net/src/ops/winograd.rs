@@ -138,40 +138,53 @@ impl Winograd {
         let even = _mm512_setr_epi32(0, 2, 4, 6, 8, 10, 12, 14, 16, 18, 20, 22, 24, 26, 28, 30);
         let odd = _mm512_setr_epi32(1, 3, 5, 7, 9, 11, 13, 15, 17, 19, 21, 23, 25, 27, 29, 31);
         let zero = _mm512_setzero_ps();
-        // 16 input columns from `from`, zero outside the row.
-        let load = |line: *const f32, from: isize| {
-            let lo = (-from).clamp(0, 16);
-            let hi = (w - from).clamp(0, 16);
-            let mask = ((1u32 << hi) - 1) & !((1u32 << lo) - 1);
-            let v = _mm512_maskz_loadu_ps(mask as __mmask16, line.wrapping_offset(from));
-            if relu {
-                _mm512_max_ps(v, zero)
-            } else {
-                v
-            }
-        };
         for c in 0..self.cin {
             let plane = x.data.as_ptr().add(c * x.h * x.w);
-            for ty in ty0..ty1 {
-                for tx0 in (0..row_tiles).step_by(LANES) {
-                    // d[i][j] for 16 tiles: input row 2 ty - 1 + i, column 2 tx - 1 + j.
-                    let mut d = [[zero; 4]; 4];
-                    for (i, di) in d.iter_mut().enumerate() {
-                        let r = 2 * ty as isize - 1 + i as isize;
-                        if r < 0 || r >= h {
-                            continue;
-                        }
+            for tx0 in (0..row_tiles).step_by(LANES) {
+                // The 16 tiles read columns `base .. base + 34`; inside the row, no masks.
+                let base = 2 * tx0 as isize - 1;
+                let inside = base >= 0 && base + 34 <= w;
+                // 16 input columns from `from`, zero outside the row.
+                let load = |line: *const f32, from: isize| {
+                    let v = if inside {
+                        _mm512_loadu_ps(line.offset(from))
+                    } else {
+                        let lo = (-from).clamp(0, 16);
+                        let hi = (w - from).clamp(0, 16);
+                        let mask = ((1u32 << hi) - 1) & !((1u32 << lo) - 1);
                         // Masked-off lanes are never accessed, so the address may lie
                         // outside the plane (wrapping arithmetic keeps it defined).
-                        let line = plane.wrapping_offset(r * w);
-                        let base = 2 * tx0 as isize - 1;
-                        let (a, b) = (load(line, base), load(line, base + 16));
-                        let (a2, b2) = (load(line, base + 2), load(line, base + 18));
-                        di[0] = _mm512_permutex2var_ps(a, even, b);
-                        di[1] = _mm512_permutex2var_ps(a, odd, b);
-                        di[2] = _mm512_permutex2var_ps(a2, even, b2);
-                        di[3] = _mm512_permutex2var_ps(a2, odd, b2);
+                        _mm512_maskz_loadu_ps(mask as __mmask16, line.wrapping_offset(from))
+                    };
+                    if relu {
+                        _mm512_max_ps(v, zero)
+                    } else {
+                        v
                     }
+                };
+                // Input row `r` as the tiles' columns 0..4: d[i][j] of a tile is row
+                // 2 ty - 1 + i, column 2 tx - 1 + j.
+                let row = |r: isize| {
+                    if r < 0 || r >= h {
+                        return [zero; 4];
+                    }
+                    let line = plane.wrapping_offset(r * w);
+                    let (a, b) = (load(line, base), load(line, base + 16));
+                    let (a2, b2) = (load(line, base + 2), load(line, base + 18));
+                    [
+                        _mm512_permutex2var_ps(a, even, b),
+                        _mm512_permutex2var_ps(a, odd, b),
+                        _mm512_permutex2var_ps(a2, even, b2),
+                        _mm512_permutex2var_ps(a2, odd, b2),
+                    ]
+                };
+                // Tile rows overlap by two input rows: each row is loaded once per column
+                // of tiles, not twice.
+                let top = 2 * ty0 as isize - 1;
+                let mut d = [row(top), row(top + 1), [zero; 4], [zero; 4]];
+                for ty in ty0..ty1 {
+                    let r = 2 * ty as isize + 1;
+                    (d[2], d[3]) = (row(r), row(r + 1));
                     let t = transform_rows(&d);
                     let n = (ty - ty0) * row_tiles + tx0;
                     let at = (n / NR) * self.cin * NR + c * NR + n % NR;
@@ -182,6 +195,7 @@ impl Winograd {
                             _mm512_storeu_ps(v.as_mut_ptr().add(p * v_len + at), *value);
                         }
                     }
+                    (d[0], d[1]) = (d[2], d[3]);
                 }
             }
         }
