@@ -9,6 +9,8 @@
 use rayon::prelude::*;
 
 use super::gemm::{gemm_packed, pack_a, packed_a_len, MatRef, MR, NR};
+#[cfg(target_arch = "x86_64")]
+use super::gemm::{tile_product, KC};
 use super::math::exp2;
 use super::scratch::with_scratch;
 use super::{Buf, SharedOut};
@@ -110,10 +112,19 @@ fn attention_blocked(qkv: &[f32], t: usize, d: usize, heads: usize, out: &mut [f
                 head = rest;
                 let (k, vt) = block.split_at(half(k0));
                 let tile = &mut scores[..nk * NR];
-                // S^T = K Q^T, then the online softmax down its columns.
-                gemm_packed(nk, NR, dh, k, q, tile, NR, false);
-                online_softmax(tile, max, sum, rescale);
-                scale_columns(acc, rescale);
+                // After the first block, the scores' powers are taken against the maxima so
+                // far while the products are in registers; a block with a score more than
+                // LAZY_MAX above them goes the exact way instead.
+                if k0 > 0 && lazy_scores(k, q, dh, nk, tile, max, rescale) {
+                    sum.iter_mut()
+                        .zip(rescale.iter())
+                        .for_each(|(s, &b)| *s += b);
+                } else {
+                    // S^T = K Q^T, then the online softmax down its columns.
+                    gemm_packed(nk, NR, dh, k, q, tile, NR, false);
+                    online_softmax(tile, max, sum, rescale);
+                    scale_columns(acc, rescale);
+                }
                 // O^T += V^T P^T: the probability tile is already a packed right operand.
                 gemm_packed(dh, NR, nk, vt, tile, acc, NR, true);
             }
@@ -131,6 +142,122 @@ fn attention_blocked(qkv: &[f32], t: usize, d: usize, heads: usize, out: &mut [f
             }
         });
     });
+}
+
+/// How far (base 2) a score may lie above its query's maximum over earlier key blocks and
+/// still be raised against that maximum: terms up to 2^16 and sums up to 2^16 t stay far
+/// from f32's range, and a block only goes the exact way (a second product, the softmax
+/// pass, the rescaling of the accumulator) when a query's maximum jumps by more.
+const LAZY_MAX: f32 = 16.0;
+
+/// `tile = 2^(K Q^T - max)` for the `nk` keys of a packed `K` (one depth block of `dh`)
+/// against the running column maxima `max`, with the tile's column sums in `block_sum`,
+/// fused per micro-tile: the products never leave registers before their power is taken.
+/// False (and tile and sums unspecified) where the fused path does not exist (no AVX-512,
+/// `dh` above one depth block) or when a score exceeds its maximum by more than
+/// [`LAZY_MAX`]; `max` is left unchanged either way.
+fn lazy_scores(
+    k: &[f32],
+    q: &[f32],
+    dh: usize,
+    nk: usize,
+    tile: &mut [f32],
+    max: &[f32],
+    block_sum: &mut [f32],
+) -> bool {
+    assert!(
+        k.len() >= packed_a_len(nk, dh)
+            && q.len() >= dh * NR
+            && tile.len() == nk * NR
+            && [max.len(), block_sum.len()] == [NR; 2],
+        "lazy score operands"
+    );
+    #[cfg(target_arch = "x86_64")]
+    if dh <= KC && std::arch::is_x86_feature_detected!("avx512f") {
+        // SAFETY: AVX-512F is present; the extents are checked above, and with `dh <= KC`
+        // packed K holds its panels one after another, `dh MR` floats each.
+        return unsafe { lazy_scores_avx512(k, q, dh, nk, tile, max, block_sum) };
+    }
+    false
+}
+
+/// [`lazy_scores`] on AVX-512, panel by panel (a kernel per panel height).
+///
+/// # Safety
+/// AVX-512F must be present; the operands as checked by [`lazy_scores`], `dh <= KC`.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+unsafe fn lazy_scores_avx512(
+    k: &[f32],
+    q: &[f32],
+    dh: usize,
+    nk: usize,
+    tile: &mut [f32],
+    max: &[f32],
+    block_sum: &mut [f32],
+) -> bool {
+    use std::arch::x86_64::*;
+    let reference: [__m512; NR / 16] =
+        std::array::from_fn(|v| _mm512_loadu_ps(max.as_ptr().add(16 * v)));
+    let mut sums = [_mm512_setzero_ps(); NR / 16];
+    let mut over: __mmask16 = 0;
+    for i in 0..nk.div_ceil(MR) {
+        let (a, dst) = (
+            k.as_ptr().add(i * dh * MR),
+            tile.as_mut_ptr().add(i * MR * NR),
+        );
+        let args = (dh, a, q.as_ptr(), dst, &reference, &mut sums, &mut over);
+        match MR.min(nk - i * MR) {
+            6 => powers_rows::<6>(args),
+            5 => powers_rows::<5>(args),
+            4 => powers_rows::<4>(args),
+            3 => powers_rows::<3>(args),
+            2 => powers_rows::<2>(args),
+            _ => powers_rows::<1>(args),
+        }
+    }
+    for (v, s) in sums.iter().enumerate() {
+        _mm512_storeu_ps(block_sum.as_mut_ptr().add(16 * v), *s);
+    }
+    over == 0
+}
+
+/// Arguments of [`powers_rows`]: depth, K panel, Q^T, tile rows, reference maxima, running
+/// column sums, lanes that exceeded [`LAZY_MAX`].
+#[cfg(target_arch = "x86_64")]
+type PowersArgs<'a> = (
+    usize,
+    *const f32,
+    *const f32,
+    *mut f32,
+    &'a [std::arch::x86_64::__m512; NR / 16],
+    &'a mut [std::arch::x86_64::__m512; NR / 16],
+    &'a mut std::arch::x86_64::__mmask16,
+);
+
+/// `R` rows of a score tile: the micro-tile product, then `2^(s - max)` stored and summed
+/// row by row (the exact path's order of summation).
+///
+/// # Safety
+/// AVX-512F must be present; the panel holds `dh MR` floats, Q^T `dh NR`, and `R` rows of
+/// `NR` floats from the tile pointer are writable.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+#[inline]
+unsafe fn powers_rows<const R: usize>((dh, a, b, dst, reference, sums, over): PowersArgs) {
+    use super::math::exp2_16;
+    use std::arch::x86_64::*;
+    let acc = tile_product::<R, false>(dh, a, b, std::ptr::null());
+    let limit = _mm512_set1_ps(LAZY_MAX);
+    for (r, row) in acc.iter().enumerate() {
+        for (v, &s) in row.iter().enumerate() {
+            let x = _mm512_sub_ps(s, reference[v]);
+            *over |= _mm512_cmp_ps_mask::<_CMP_GT_OQ>(x, limit);
+            let e = exp2_16(x);
+            _mm512_storeu_ps(dst.add(r * NR + 16 * v), e);
+            sums[v] = _mm512_add_ps(sums[v], e);
+        }
+    }
 }
 
 super::math::multiversion! {
@@ -344,6 +471,69 @@ mod tests {
             if spread > 100.0 {
                 assert!(tile.iter().filter(|&&p| p == 0.0).count() > tile.len() / 2);
             }
+        }
+    }
+
+    #[test]
+    fn lazy_scores_are_powers_against_the_given_maxima() {
+        use super::super::gemm::{pack_b, packed_b_len};
+        use super::super::math::exp2;
+        // Two whole panels and a partial one; a depth that is not a multiple of anything.
+        let (nk, dh) = (15, 5);
+        let keys = random(nk * dh, 61);
+        let queries = random(dh * NR, 62);
+        let mut k = vec![0.0; packed_a_len(nk, dh)];
+        pack_a(MatRef::rows(&keys, dh), nk, dh, &mut k);
+        let mut q = vec![0.0; packed_b_len(dh, NR)];
+        pack_b(MatRef::rows(&queries, NR), dh, NR, &mut q);
+        let score = |r: usize, c: usize| -> f32 {
+            (0..dh)
+                .map(|e| keys[r * dh + e] as f64 * queries[e * NR + c] as f64)
+                .sum::<f64>() as f32
+        };
+        // Maxima below and above the block's scores, so terms are both above and below 1.
+        let max: Vec<f32> = (0..NR).map(|c| 0.25 * (c % 5) as f32 - 0.5).collect();
+        let (mut tile, mut sums) = (vec![f32::NAN; nk * NR], vec![f32::NAN; NR]);
+        let fused = lazy_scores(&k, &q, dh, nk, &mut tile, &max, &mut sums);
+        if !std::arch::is_x86_feature_detected!("avx512f") {
+            assert!(!fused, "no fused path without AVX-512");
+            return;
+        }
+        assert!(fused, "scores within LAZY_MAX of the maxima");
+        let want: Vec<f32> = (0..nk * NR)
+            .map(|i| exp2(score(i / NR, i % NR) - max[i % NR]))
+            .collect();
+        assert_close(&tile, &want, 3e-7, "lazy powers");
+        let want_sums: Vec<f32> = (0..NR)
+            .map(|c| (0..nk).map(|r| want[r * NR + c]).sum())
+            .collect();
+        assert_close(&sums, &want_sums, 3e-7, "lazy sums");
+        // One column whose maximum lies more than LAZY_MAX below one of its scores.
+        let mut low = max.clone();
+        low[37] = score(14, 37) - LAZY_MAX - 0.5;
+        assert!(!lazy_scores(&k, &q, dh, nk, &mut tile, &low, &mut sums));
+    }
+
+    #[test]
+    fn jumping_maxima_match_naive() {
+        // Keys of later blocks score ever higher along one direction the queries share: by
+        // about 5 (base 2) per block, within LAZY_MAX (terms above 1), and by about 30, past
+        // it (the exact path and its rescaling).
+        let (t, d, heads, bk) = (45, 8, 1, 12);
+        for jump in [10.0f32, 60.0] {
+            let mut qkv = random(t * 3 * d, 71);
+            for (i, row) in qkv.chunks_exact_mut(3 * d).enumerate() {
+                row[0] = 1.0 + 0.1 * row[0];
+                row[d] += (i / bk) as f32 * jump;
+            }
+            let mut out = vec![0.0; t * d];
+            attention_blocked(&parts(&qkv, t, d, heads), t, d, heads, &mut out, bk);
+            assert_close(
+                &out,
+                &naive(&qkv, t, d, heads),
+                5e-6,
+                &format!("attention with maxima jumping by {jump}"),
+            );
         }
     }
 

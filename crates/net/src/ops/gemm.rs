@@ -14,7 +14,7 @@ pub(crate) const MR: usize = 6;
 pub(crate) const NR: usize = 64;
 /// Depth of one pass over a tile: a `KC x NR` B panel (32 KB) stays in L1 while the A
 /// panels of a row block stream past it.
-const KC: usize = 128;
+pub(crate) const KC: usize = 128;
 /// A panels per row block: the block's `KC x 48` slice of A (24 KB) stays in L2 while
 /// every B panel passes over it.
 const MC_PANELS: usize = 8;
@@ -323,10 +323,49 @@ unsafe fn kernel_portable(
     }
 }
 
-/// AVX-512 micro-kernel over the first `R` rows of a panel: up to 6 x 64 accumulators in 24
-/// registers, B rows loaded, A broadcast. Rows from `R` on are neither computed nor stored.
-/// With `PREFETCH`, each step also asks for one line from `prefetch` on into L2 (any
-/// address: prefetches never fault).
+/// The AVX-512 micro-tile product over the first `R` rows of a panel: `A_panel B_panel` over
+/// `kc` steps in 6 x 64 accumulators (24 registers), B rows loaded, A broadcast. With
+/// `PREFETCH`, each step also asks for one line from `prefetch` on into L2 (any address:
+/// prefetches never fault). Shared by the GEMM kernel and the attention's fused score
+/// epilogue; small enough that LLVM inlines it into both.
+///
+/// # Safety
+/// The CPU must support AVX-512F; `a` must hold `kc * MR` and `b` `kc * NR` floats.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+#[inline]
+pub(crate) unsafe fn tile_product<const R: usize, const PREFETCH: bool>(
+    kc: usize,
+    a: *const f32,
+    b: *const f32,
+    prefetch: *const f32,
+) -> [[std::arch::x86_64::__m512; 4]; R] {
+    use std::arch::x86_64::*;
+    let mut acc = [[_mm512_setzero_ps(); 4]; R];
+    for p in 0..kc {
+        if PREFETCH {
+            _mm_prefetch::<_MM_HINT_T1>(prefetch.wrapping_add(p * 16) as *const i8);
+        }
+        let bp = b.add(p * NR);
+        let bv = [
+            _mm512_loadu_ps(bp),
+            _mm512_loadu_ps(bp.add(16)),
+            _mm512_loadu_ps(bp.add(32)),
+            _mm512_loadu_ps(bp.add(48)),
+        ];
+        let ap = a.add(p * MR);
+        for (r, row) in acc.iter_mut().enumerate() {
+            let x = _mm512_set1_ps(*ap.add(r));
+            for (s, &y) in row.iter_mut().zip(&bv) {
+                *s = _mm512_fmadd_ps(x, y, *s);
+            }
+        }
+    }
+    acc
+}
+
+/// AVX-512 micro-kernel over the first `R` rows of a panel ([`tile_product`]); rows from `R`
+/// on are neither computed nor stored.
 ///
 /// # Safety
 /// The CPU must support AVX-512F; `c + r * ldc + q` must be valid for `r < mr.min(R)`, `q < nr`.
@@ -346,7 +385,6 @@ unsafe fn kernel_avx512<const R: usize, const PREFETCH: bool>(
 ) {
     use std::arch::x86_64::*;
     debug_assert!(a.len() >= kc * MR && b.len() >= kc * NR);
-    let (a, b) = (a.as_ptr(), b.as_ptr());
     let masks: [__mmask16; 4] = std::array::from_fn(|q| {
         let valid = nr.saturating_sub(q * 16).min(16);
         ((1u32 << valid) - 1) as __mmask16
@@ -354,28 +392,7 @@ unsafe fn kernel_avx512<const R: usize, const PREFETCH: bool>(
     // Masked-off lanes and rows past `mr` are neither read nor written, so addresses may
     // lie past the tile; wrapping arithmetic keeps forming them well-defined.
     let at = |r: usize, q: usize| c.wrapping_add(r * ldc + q * 16);
-    let mut acc = [[_mm512_setzero_ps(); 4]; R];
-    for p in 0..kc {
-        // One line per step of the operand the next calls will need (prefetches never
-        // fault, so the address need not be valid).
-        if PREFETCH {
-            _mm_prefetch::<_MM_HINT_T1>(prefetch.wrapping_add(p * 16) as *const i8);
-        }
-        let bp = b.add(p * NR);
-        let bv = [
-            _mm512_loadu_ps(bp),
-            _mm512_loadu_ps(bp.add(16)),
-            _mm512_loadu_ps(bp.add(32)),
-            _mm512_loadu_ps(bp.add(48)),
-        ];
-        let ap = a.add(p * MR);
-        for (r, row) in acc.iter_mut().enumerate() {
-            let x = _mm512_set1_ps(*ap.add(r));
-            for (s, &y) in row.iter_mut().zip(&bv) {
-                *s = _mm512_fmadd_ps(x, y, *s);
-            }
-        }
-    }
+    let acc = tile_product::<R, PREFETCH>(kc, a.as_ptr(), b.as_ptr(), prefetch);
     for (r, row) in acc.iter().enumerate() {
         if r >= mr {
             break;
