@@ -5,6 +5,10 @@
 //! `S^T = K Q^T` (`keys x queries`), which is at once the natural GEMM output and the packed
 //! right operand of `O^T += V^T P^T`, and the softmax statistics run along rows, 16 queries
 //! per vector. K and V^T of each head are packed once per call and shared by all blocks.
+//! The first key block sets each query's maximum exactly; later blocks raise their scores
+//! against it inside the micro-kernel's epilogue and rescale nothing, unless a score lies
+//! more than [`LAZY_MAX`] above it (lazy rescaling: the maximum only has to keep the terms
+//! in range, and any reference cancels in the normalisation).
 
 use rayon::prelude::*;
 
