@@ -479,6 +479,7 @@ mod tests {
     }
 
     #[test]
+    #[cfg(target_arch = "x86_64")]
     fn lazy_scores_are_powers_against_the_given_maxima() {
         use super::super::gemm::{pack_b, packed_b_len};
         use super::super::math::exp2;
