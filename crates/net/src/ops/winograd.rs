@@ -100,28 +100,29 @@ impl Winograd {
         let (_, row_tiles) = self.band_geometry(x.w);
         let nt = (ty1 - ty0) * row_tiles;
         let (v_len, m_len) = (packed_b_len(self.cin, nt), self.cout * nt);
-        with_scratch(POINTS * v_len, POINTS * m_len, |v, m| {
-            self.input_transform(x, relu, ty0, ty1, row_tiles, v, v_len);
+        let (v_step, m_step) = (point_stride(v_len), point_stride(m_len));
+        with_scratch(POINTS * v_step, POINTS * m_step, |v, m| {
+            self.input_transform(x, relu, ty0, ty1, row_tiles, v, v_step);
             let u_len = packed_a_len(self.cout, self.cin);
             for p in 0..POINTS {
-                let (u, v) = (&self.u[p * u_len..][..u_len], &v[p * v_len..][..v_len]);
+                let (u, v) = (&self.u[p * u_len..][..u_len], &v[p * v_step..][..v_len]);
                 gemm_packed(
                     self.cout,
                     nt,
                     self.cin,
                     u,
                     v,
-                    &mut m[p * m_len..][..m_len],
+                    &mut m[p * m_step..][..m_len],
                     nt,
                     false,
                 );
             }
-            self.output_transform(x, ty0, ty1, row_tiles, m, m_len, bias, dst, cs, accumulate);
+            self.output_transform(x, ty0, ty1, row_tiles, m, m_step, bias, dst, cs, accumulate);
         });
     }
 
     /// `B^T d B` of every tile of the band and channel into the 16 packed right operands
-    /// (`v_len` apart): channel `c` is row `c`, tile `(ty, tx)` is column `(ty - ty0) row_tiles + tx`.
+    /// (`v_step` apart): channel `c` is row `c`, tile `(ty, tx)` is column `(ty - ty0) row_tiles + tx`.
     #[allow(clippy::too_many_arguments)]
     #[target_feature(enable = "avx512f")]
     unsafe fn input_transform(
@@ -132,15 +133,32 @@ impl Winograd {
         ty1: usize,
         row_tiles: usize,
         v: &mut [f32],
-        v_len: usize,
+        v_step: usize,
     ) {
         let (h, w) = (x.h as isize, x.w as isize);
         let even = _mm512_setr_epi32(0, 2, 4, 6, 8, 10, 12, 14, 16, 18, 20, 22, 24, 26, 28, 30);
         let odd = _mm512_setr_epi32(1, 3, 5, 7, 9, 11, 13, 15, 17, 19, 21, 23, 25, 27, 29, 31);
         let zero = _mm512_setzero_ps();
+        // The band's input rows of a plane are one contiguous run; the next channel's run is
+        // fetched into L2 while this channel is transformed, a share per vector of tiles. A
+        // band reads only a few rows of each of many planes that come from memory, runs too
+        // short for the hardware prefetcher.
+        let (first_row, end_row) = ((2 * ty0).saturating_sub(1), (2 * ty1 + 1).min(x.h));
+        let run_lines = ((end_row - first_row) * x.w).div_ceil(LANES);
+        let lines_per_vector = run_lines.div_ceil(row_tiles / LANES);
         for c in 0..self.cin {
             let plane = x.data.as_ptr().add(c * x.h * x.w);
+            let next_run = plane.wrapping_add((x.h + first_row) * x.w);
             for tx0 in (0..row_tiles).step_by(LANES) {
+                if c + 1 < self.cin {
+                    let first = tx0 / LANES * lines_per_vector;
+                    for line in first..(first + lines_per_vector).min(run_lines) {
+                        // Prefetches never fault; the address is inside the next plane.
+                        _mm_prefetch::<_MM_HINT_T1>(
+                            next_run.wrapping_add(line * LANES) as *const i8
+                        );
+                    }
+                }
                 // The 16 tiles read columns `base .. base + 34`; inside the row, no masks.
                 let base = 2 * tx0 as isize - 1;
                 let inside = base >= 0 && base + 34 <= w;
@@ -192,7 +210,7 @@ impl Winograd {
                         let col = transform_row(ti);
                         for (j, value) in col.iter().enumerate() {
                             let p = i * 4 + j;
-                            _mm512_storeu_ps(v.as_mut_ptr().add(p * v_len + at), *value);
+                            _mm512_storeu_ps(v.as_mut_ptr().add(p * v_step + at), *value);
                         }
                     }
                     (d[0], d[1]) = (d[2], d[3]);
@@ -201,7 +219,8 @@ impl Winograd {
         }
     }
 
-    /// `A^T m A` of every tile and output channel, plus the bias, into `dst`.
+    /// `A^T m A` of every tile and output channel (the 16 products `m_step` apart), plus the
+    /// bias, into `dst`.
     #[allow(clippy::too_many_arguments)]
     #[target_feature(enable = "avx512f")]
     unsafe fn output_transform(
@@ -211,7 +230,7 @@ impl Winograd {
         ty1: usize,
         row_tiles: usize,
         m: &[f32],
-        m_len: usize,
+        m_step: usize,
         bias: Option<&[f32]>,
         dst: *mut f32,
         cs: usize,
@@ -229,7 +248,7 @@ impl Winograd {
                     let n = (ty - ty0) * row_tiles + tx0;
                     let mut q = [[_mm512_setzero_ps(); 4]; 4];
                     for (p, v) in q.iter_mut().flatten().enumerate() {
-                        *v = _mm512_loadu_ps(m.as_ptr().add(p * m_len + o * nt + n));
+                        *v = _mm512_loadu_ps(m.as_ptr().add(p * m_step + o * nt + n));
                     }
                     // Rows of A^T: [1 1 1 0], [0 1 -1 -1].
                     let t0: [__m512; 4] = std::array::from_fn(|j| {
@@ -264,6 +283,16 @@ impl Winograd {
             }
         }
     }
+}
+
+/// Distance between the 16 per-point matrices of `len` floats: one cache line past a whole
+/// number of 4 KB pages. The transforms touch all 16 at the same offset at once, and at
+/// multiples of 4 KB apart (as the transformed inputs always are) the 16 lines fall into one
+/// set of the 12-way L1 and evict each other: the input transform of a 64-channel 296x392
+/// map, its data in cache, took 10.2 ms instead of 7.2.
+fn point_stride(len: usize) -> usize {
+    const PAGE_FLOATS: usize = 1024;
+    len.next_multiple_of(PAGE_FLOATS) + super::pool::LINE_FLOATS
 }
 
 /// Rows of `B^T d` for `B^T` = [1 0 -1 0], [0 1 1 0], [0 -1 1 0], [0 1 0 -1].
