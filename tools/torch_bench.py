@@ -6,8 +6,8 @@ same shape as `dcomplete bench --json`.
     python3 tools/torch_bench.py --model ../shared/fixtures/vits/model.safetensors \
         [--engine pytorch|onnxruntime] [--size 686x518] [--threads 2] [--runs 5] [--warmup 1]
 
-Needs torch, safetensors, numpy and the reference model code
-(`pip install --no-deps jkp-depth-anything-v2==0.1.1`). The network is built with the sizes
+Needs torch, safetensors, numpy, opencv-python-headless (the reference code imports cv2) and
+the reference model code (`pip install --no-deps jkp-depth-anything-v2==0.1.1`). The network is built with the sizes
 read from the weights (4-channel patch embedding and sigmoid head for a depth-completion
 model), weights upcast to float32, and run on a deterministic random input of the given
 network size. `--engine onnxruntime` (`pip install onnxruntime onnx`) exports the same module

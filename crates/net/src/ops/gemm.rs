@@ -117,6 +117,9 @@ pub fn pack_a(a: MatRef, m: usize, k: usize, out: &mut [f32]) {
     }
 }
 
+/// Steps per block when [`pack_b`] transposes: one line of a column-major source.
+const TRANSPOSE_STEPS: usize = 16;
+
 /// Packs rows `0..k`, columns `0..n` of `b` into NR-column panels.
 pub fn pack_b(b: MatRef, k: usize, n: usize, out: &mut [f32]) {
     assert!(
@@ -140,22 +143,27 @@ pub fn pack_b(b: MatRef, k: usize, n: usize, out: &mut [f32]) {
                 step[cols..].fill(0.0);
             }
         } else {
-            // Column by column: a column-major source (rs = 1) is read in order, its values
-            // spread NR apart in the panel (which stays in L1).
-            for c in 0..NR {
-                let steps = dst.chunks_exact_mut(NR);
-                if c < cols {
-                    let col = c0 + c;
-                    if b.rs == 1 {
-                        let src = &b.data[col * b.cs..][..k];
-                        steps.zip(src).for_each(|(step, &v)| step[c] = v);
+            // Column by column within blocks of TRANSPOSE_STEPS steps: a column-major source
+            // (rs = 1) is read a line at a time, and the block's panel rows (4 KB) stay in L1
+            // while every column passes (a whole 384-step panel, 96 KB, did not: the token
+            // projections' packing took 1.33 ms per 1813 tokens).
+            for p0 in (0..k).step_by(TRANSPOSE_STEPS) {
+                let block = &mut dst[p0 * NR..][..TRANSPOSE_STEPS.min(k - p0) * NR];
+                for c in 0..NR {
+                    let steps = block.chunks_exact_mut(NR);
+                    if c < cols {
+                        let col = c0 + c;
+                        if b.rs == 1 {
+                            let src = &b.data[col * b.cs + p0..][..steps.len()];
+                            steps.zip(src).for_each(|(step, &v)| step[c] = v);
+                        } else {
+                            steps
+                                .enumerate()
+                                .for_each(|(p, step)| step[c] = b.at(p0 + p, col));
+                        }
                     } else {
-                        steps
-                            .enumerate()
-                            .for_each(|(p, step)| step[c] = b.at(p, col));
+                        steps.for_each(|step| step[c] = 0.0);
                     }
-                } else {
-                    steps.for_each(|step| step[c] = 0.0);
                 }
             }
         }
@@ -573,8 +581,13 @@ mod tests {
     #[test]
     fn pack_b_layouts_agree() {
         // Row-major, column-major and fully strided copies of one B pack to the same panels,
-        // with a partial last panel.
-        let (k, n) = (7, 70);
+        // with a partial last panel and a partial last block of transposed steps.
+        for (k, n) in [(7, 70), (37, 130)] {
+            pack_b_sources_agree(k, n);
+        }
+    }
+
+    fn pack_b_sources_agree(k: usize, n: usize) {
         let b = random(k * n, 8);
         let bt: Vec<f32> = (0..n * k).map(|i| b[(i % k) * n + i / k]).collect();
         let strided: Vec<f32> = (0..3 * k * n)
