@@ -65,11 +65,7 @@ fn resize_plane(src: &[f32], w: usize, ty: &[LinearTap], tx: &[LinearTap], out: 
     let ow = tx.len();
     let h = src.len() / w;
     with_scratch(h * ow, 0, |rows, _| {
-        for (dst, line) in rows.chunks_exact_mut(ow).zip(src.chunks_exact(w)) {
-            for (o, s) in dst.iter_mut().zip(tx) {
-                *o = s.w0 * line[s.i0] + s.w1 * line[s.i1];
-            }
-        }
+        interpolate_rows(src, w, tx, rows);
         for (row, t) in out.chunks_exact_mut(ow).zip(ty) {
             let (top, bottom) = (&rows[t.i0 * ow..][..ow], &rows[t.i1 * ow..][..ow]);
             for ((o, &a), &b) in row.iter_mut().zip(top).zip(bottom) {
@@ -77,6 +73,102 @@ fn resize_plane(src: &[f32], w: usize, ty: &[LinearTap], tx: &[LinearTap], out: 
             }
         }
     });
+}
+
+/// Interpolates every row of `src` (rows of `w`) along x with the taps `tx` into `rows`
+/// (rows of `tx.len()`).
+fn interpolate_rows(src: &[f32], w: usize, tx: &[LinearTap], rows: &mut [f32]) {
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx512f") {
+        // SAFETY: AVX-512F is present.
+        return unsafe { interpolate_rows_avx512(src, w, tx, rows) };
+    }
+    interpolate_rows_portable(src, w, tx, rows)
+}
+
+/// [`interpolate_rows`] one output at a time.
+fn interpolate_rows_portable(src: &[f32], w: usize, tx: &[LinearTap], rows: &mut [f32]) {
+    for (dst, line) in rows.chunks_exact_mut(tx.len()).zip(src.chunks_exact(w)) {
+        interpolate_taps(line, tx, dst);
+    }
+}
+
+/// `dst[o] = w0 line[i0] + w1 line[i1]` for the taps of each output.
+#[inline(always)]
+fn interpolate_taps(line: &[f32], taps: &[LinearTap], dst: &mut [f32]) {
+    for (o, s) in dst.iter_mut().zip(taps) {
+        *o = s.w0 * line[s.i0] + s.w1 * line[s.i1];
+    }
+}
+
+/// [`interpolate_rows`] 16 outputs at a time wherever their taps fall within 32 source
+/// values (any upsampling): both halves loaded once, the taps picked by two permutes. The
+/// products and their sum are the portable loop's (no FMA), so the result is bit-identical.
+/// refinenet2's 64 planes of 148x196 to 296x392 took 4.2 ms instead of 2.4 on one thread
+/// with the scalar gather (the head's 45 MB upsampling is bound by its stores instead).
+///
+/// # Safety
+/// AVX-512F must be present.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+unsafe fn interpolate_rows_avx512(src: &[f32], w: usize, tx: &[LinearTap], rows: &mut [f32]) {
+    use std::arch::x86_64::*;
+    const LANES: usize = 16;
+    let ow = tx.len();
+    // Per group of 16 outputs: the first of the 32 source values it reads (in bounds), the
+    // taps' offsets from it and the weights, when every tap lies in that window.
+    struct Group {
+        base: usize,
+        i0: __m512i,
+        i1: __m512i,
+        w0: __m512,
+        w1: __m512,
+    }
+    let groups: Vec<Option<Group>> = tx
+        .chunks_exact(LANES)
+        .map(|g| {
+            let base = g[0].i0.min(w.checked_sub(2 * LANES)?);
+            let offset = |i: usize| (i - base < 2 * LANES).then_some((i - base) as i32);
+            let mut lanes = ([0i32; LANES], [0i32; LANES], [0f32; LANES], [0f32; LANES]);
+            for (l, t) in g.iter().enumerate() {
+                lanes.0[l] = offset(t.i0)?;
+                lanes.1[l] = offset(t.i1)?;
+                (lanes.2[l], lanes.3[l]) = (t.w0, t.w1);
+            }
+            Some(Group {
+                base,
+                i0: _mm512_loadu_si512(lanes.0.as_ptr().cast()),
+                i1: _mm512_loadu_si512(lanes.1.as_ptr().cast()),
+                w0: _mm512_loadu_ps(lanes.2.as_ptr()),
+                w1: _mm512_loadu_ps(lanes.3.as_ptr()),
+            })
+        })
+        .collect();
+    for (dst, line) in rows.chunks_exact_mut(ow).zip(src.chunks_exact(w)) {
+        for (g, group) in groups.iter().enumerate() {
+            let o = g * LANES;
+            match group {
+                Some(Group {
+                    base,
+                    i0,
+                    i1,
+                    w0,
+                    w1,
+                }) => {
+                    // base + 32 <= w (checked when the group was made).
+                    let lo = _mm512_loadu_ps(line.as_ptr().add(*base));
+                    let hi = _mm512_loadu_ps(line.as_ptr().add(base + LANES));
+                    let a = _mm512_permutex2var_ps(lo, *i0, hi);
+                    let b = _mm512_permutex2var_ps(lo, *i1, hi);
+                    let v = _mm512_add_ps(_mm512_mul_ps(*w0, a), _mm512_mul_ps(*w1, b));
+                    _mm512_storeu_ps(dst[o..o + LANES].as_mut_ptr(), v);
+                }
+                None => interpolate_taps(line, &tx[o..o + LANES], &mut dst[o..o + LANES]),
+            }
+        }
+        let tail = groups.len() * LANES;
+        interpolate_taps(line, &tx[tail..], &mut dst[tail..]);
+    }
 }
 
 /// [`upsample_bilinear_align_corners`] of every plane, parallel over planes.
@@ -199,6 +291,35 @@ mod tests {
             if (h, w) == (oh, ow) {
                 assert_eq!(got, src, "same size is the identity");
             }
+        }
+    }
+
+    #[test]
+    fn vector_rows_are_bit_identical_to_the_portable_loop() {
+        // The decoder's upsamplings, odd ones, a downsampling (no group fits its window)
+        // and rows narrower than a window.
+        for &(w, ow) in &[
+            (392, 686),
+            (49, 98),
+            (37, 74),
+            (40, 77),
+            (33, 200),
+            (100, 40),
+            (20, 47),
+        ] {
+            let h = 3;
+            let src = random(h * w, (w * 7 + ow) as u64);
+            let tx = linear_taps(w, ow);
+            let mut want = vec![0.0; h * ow];
+            interpolate_rows_portable(&src, w, &tx, &mut want);
+            let mut got = vec![f32::NAN; h * ow];
+            interpolate_rows(&src, w, &tx, &mut got);
+            assert!(
+                got.iter()
+                    .zip(&want)
+                    .all(|(a, b)| a.to_bits() == b.to_bits()),
+                "{w} -> {ow}"
+            );
         }
     }
 
