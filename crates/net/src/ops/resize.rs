@@ -52,8 +52,8 @@ pub fn upsample_bilinear_align_corners(
     if h == 0 || w == 0 {
         return out;
     }
-    let (ty, tx) = (linear_taps(h, out_h), linear_taps(w, out_w));
-    resize_plane(src, w, &ty, &tx, &mut out);
+    let (ty, tx) = (linear_taps(h, out_h), RowTaps::new(w, out_w));
+    resize_plane(src, &ty, &tx, &mut out);
     out
 }
 
@@ -61,11 +61,11 @@ pub fn upsample_bilinear_align_corners(
 /// source rows with its neighbours when upsampling), then each output row blends two of
 /// them with contiguous, vectorisable loads. The arithmetic per output value is the direct
 /// formula's, in the same order, so the result is bit for bit the same.
-fn resize_plane(src: &[f32], w: usize, ty: &[LinearTap], tx: &[LinearTap], out: &mut [f32]) {
-    let ow = tx.len();
-    let h = src.len() / w;
+fn resize_plane(src: &[f32], ty: &[LinearTap], tx: &RowTaps, out: &mut [f32]) {
+    let ow = tx.taps.len();
+    let h = src.len() / tx.w;
     with_scratch(h * ow, 0, |rows, _| {
-        interpolate_rows(src, w, tx, rows);
+        tx.interpolate_rows(src, rows);
         for (row, t) in out.chunks_exact_mut(ow).zip(ty) {
             let (top, bottom) = (&rows[t.i0 * ow..][..ow], &rows[t.i1 * ow..][..ow]);
             for ((o, &a), &b) in row.iter_mut().zip(top).zip(bottom) {
@@ -75,21 +75,123 @@ fn resize_plane(src: &[f32], w: usize, ty: &[LinearTap], tx: &[LinearTap], out: 
     });
 }
 
-/// Interpolates every row of `src` (rows of `w`) along x with the taps `tx` into `rows`
-/// (rows of `tx.len()`).
-fn interpolate_rows(src: &[f32], w: usize, tx: &[LinearTap], rows: &mut [f32]) {
-    #[cfg(target_arch = "x86_64")]
-    if std::arch::is_x86_feature_detected!("avx512f") {
-        // SAFETY: AVX-512F is present.
-        return unsafe { interpolate_rows_avx512(src, w, tx, rows) };
-    }
-    interpolate_rows_portable(src, w, tx, rows)
+/// Outputs per vector of [`RowTaps::interpolate_rows`].
+#[cfg(target_arch = "x86_64")]
+const LANES: usize = 16;
+
+/// A group of [`LANES`] outputs whose taps all lie in the `2 LANES` source values from
+/// `base` on: the taps' offsets from `base` and their weights, lane by lane.
+#[cfg(target_arch = "x86_64")]
+struct Window {
+    base: usize,
+    i0: [i32; LANES],
+    i1: [i32; LANES],
+    w0: [f32; LANES],
+    w1: [f32; LANES],
 }
 
-/// [`interpolate_rows`] one output at a time.
-fn interpolate_rows_portable(src: &[f32], w: usize, tx: &[LinearTap], rows: &mut [f32]) {
-    for (dst, line) in rows.chunks_exact_mut(tx.len()).zip(src.chunks_exact(w)) {
-        interpolate_taps(line, tx, dst);
+/// The x taps of a resize from rows of `w` values, prepared once for all its rows and
+/// planes.
+struct RowTaps {
+    w: usize,
+    taps: Vec<LinearTap>,
+    /// Per whole group of [`LANES`] outputs, its window when every tap fits one inside
+    /// the row (any upsampling).
+    #[cfg(target_arch = "x86_64")]
+    windows: Vec<Option<Window>>,
+}
+
+impl RowTaps {
+    /// `align_corners=True` taps from `w` to `ow` values per row.
+    fn new(w: usize, ow: usize) -> RowTaps {
+        let taps = linear_taps(w, ow);
+        #[cfg(target_arch = "x86_64")]
+        let windows = taps
+            .chunks_exact(LANES)
+            .map(|g| {
+                let base = g[0].i0.min(w.checked_sub(2 * LANES)?);
+                let offset = |i: usize| (i - base < 2 * LANES).then_some((i - base) as i32);
+                let mut win = Window {
+                    base,
+                    i0: [0; LANES],
+                    i1: [0; LANES],
+                    w0: [0.0; LANES],
+                    w1: [0.0; LANES],
+                };
+                for (l, t) in g.iter().enumerate() {
+                    (win.i0[l], win.i1[l]) = (offset(t.i0)?, offset(t.i1)?);
+                    (win.w0[l], win.w1[l]) = (t.w0, t.w1);
+                }
+                Some(win)
+            })
+            .collect();
+        RowTaps {
+            w,
+            taps,
+            #[cfg(target_arch = "x86_64")]
+            windows,
+        }
+    }
+
+    /// Interpolates every row of `src` along x into `rows` (rows of `taps.len()`).
+    fn interpolate_rows(&self, src: &[f32], rows: &mut [f32]) {
+        #[cfg(target_arch = "x86_64")]
+        if std::arch::is_x86_feature_detected!("avx512f") {
+            // SAFETY: AVX-512F is present.
+            return unsafe { self.interpolate_rows_avx512(src, rows) };
+        }
+        self.interpolate_rows_portable(src, rows)
+    }
+
+    /// [`RowTaps::interpolate_rows`] one output at a time.
+    fn interpolate_rows_portable(&self, src: &[f32], rows: &mut [f32]) {
+        for (dst, line) in rows
+            .chunks_exact_mut(self.taps.len())
+            .zip(src.chunks_exact(self.w))
+        {
+            interpolate_taps(line, &self.taps, dst);
+        }
+    }
+
+    /// [`RowTaps::interpolate_rows`] a vector of outputs at a time wherever a group has a
+    /// [`Window`]: both halves loaded once, the taps picked by two permutes. The products
+    /// and their sum are the portable loop's (no FMA), so the result is bit-identical.
+    /// refinenet2's 64 planes of 148x196 to 296x392 took 4.2 ms instead of 2.4 on one
+    /// thread with the scalar gather (the head's 45 MB upsampling is bound by its stores).
+    ///
+    /// # Safety
+    /// AVX-512F must be present.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx512f")]
+    unsafe fn interpolate_rows_avx512(&self, src: &[f32], rows: &mut [f32]) {
+        use std::arch::x86_64::*;
+        let ow = self.taps.len();
+        for (dst, line) in rows.chunks_exact_mut(ow).zip(src.chunks_exact(self.w)) {
+            for (g, window) in self.windows.iter().enumerate() {
+                let o = g * LANES;
+                let Some(win) = window else {
+                    interpolate_taps(line, &self.taps[o..o + LANES], &mut dst[o..o + LANES]);
+                    continue;
+                };
+                // base + 2 LANES <= w (checked when the window was made).
+                let lo = _mm512_loadu_ps(line.as_ptr().add(win.base));
+                let hi = _mm512_loadu_ps(line.as_ptr().add(win.base + LANES));
+                let pick = |idx: &[i32; LANES]| {
+                    _mm512_permutex2var_ps(lo, _mm512_loadu_si512(idx.as_ptr().cast()), hi)
+                };
+                let (w0, w1) = (
+                    _mm512_loadu_ps(win.w0.as_ptr()),
+                    _mm512_loadu_ps(win.w1.as_ptr()),
+                );
+                let v = _mm512_add_ps(
+                    _mm512_mul_ps(w0, pick(&win.i0)),
+                    _mm512_mul_ps(w1, pick(&win.i1)),
+                );
+                _mm512_storeu_ps(dst[o..o + LANES].as_mut_ptr(), v);
+            }
+            let tail = self.windows.len() * LANES;
+            interpolate_taps(line, &self.taps[tail..], &mut dst[tail..]);
+        }
     }
 }
 
@@ -101,83 +203,13 @@ fn interpolate_taps(line: &[f32], taps: &[LinearTap], dst: &mut [f32]) {
     }
 }
 
-/// [`interpolate_rows`] 16 outputs at a time wherever their taps fall within 32 source
-/// values (any upsampling): both halves loaded once, the taps picked by two permutes. The
-/// products and their sum are the portable loop's (no FMA), so the result is bit-identical.
-/// refinenet2's 64 planes of 148x196 to 296x392 took 4.2 ms instead of 2.4 on one thread
-/// with the scalar gather (the head's 45 MB upsampling is bound by its stores instead).
-///
-/// # Safety
-/// AVX-512F must be present.
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx512f")]
-unsafe fn interpolate_rows_avx512(src: &[f32], w: usize, tx: &[LinearTap], rows: &mut [f32]) {
-    use std::arch::x86_64::*;
-    const LANES: usize = 16;
-    let ow = tx.len();
-    // Per group of 16 outputs: the first of the 32 source values it reads (in bounds), the
-    // taps' offsets from it and the weights, when every tap lies in that window.
-    struct Group {
-        base: usize,
-        i0: __m512i,
-        i1: __m512i,
-        w0: __m512,
-        w1: __m512,
-    }
-    let groups: Vec<Option<Group>> = tx
-        .chunks_exact(LANES)
-        .map(|g| {
-            let base = g[0].i0.min(w.checked_sub(2 * LANES)?);
-            let offset = |i: usize| (i - base < 2 * LANES).then_some((i - base) as i32);
-            let mut lanes = ([0i32; LANES], [0i32; LANES], [0f32; LANES], [0f32; LANES]);
-            for (l, t) in g.iter().enumerate() {
-                lanes.0[l] = offset(t.i0)?;
-                lanes.1[l] = offset(t.i1)?;
-                (lanes.2[l], lanes.3[l]) = (t.w0, t.w1);
-            }
-            Some(Group {
-                base,
-                i0: _mm512_loadu_si512(lanes.0.as_ptr().cast()),
-                i1: _mm512_loadu_si512(lanes.1.as_ptr().cast()),
-                w0: _mm512_loadu_ps(lanes.2.as_ptr()),
-                w1: _mm512_loadu_ps(lanes.3.as_ptr()),
-            })
-        })
-        .collect();
-    for (dst, line) in rows.chunks_exact_mut(ow).zip(src.chunks_exact(w)) {
-        for (g, group) in groups.iter().enumerate() {
-            let o = g * LANES;
-            match group {
-                Some(Group {
-                    base,
-                    i0,
-                    i1,
-                    w0,
-                    w1,
-                }) => {
-                    // base + 32 <= w (checked when the group was made).
-                    let lo = _mm512_loadu_ps(line.as_ptr().add(*base));
-                    let hi = _mm512_loadu_ps(line.as_ptr().add(base + LANES));
-                    let a = _mm512_permutex2var_ps(lo, *i0, hi);
-                    let b = _mm512_permutex2var_ps(lo, *i1, hi);
-                    let v = _mm512_add_ps(_mm512_mul_ps(*w0, a), _mm512_mul_ps(*w1, b));
-                    _mm512_storeu_ps(dst[o..o + LANES].as_mut_ptr(), v);
-                }
-                None => interpolate_taps(line, &tx[o..o + LANES], &mut dst[o..o + LANES]),
-            }
-        }
-        let tail = groups.len() * LANES;
-        interpolate_taps(line, &tx[tail..], &mut dst[tail..]);
-    }
-}
-
 /// [`upsample_bilinear_align_corners`] of every plane, parallel over planes.
 pub(crate) fn upsample_planes(x: &Planes, out_h: usize, out_w: usize) -> Planes {
-    let (ty, tx) = (linear_taps(x.h, out_h), linear_taps(x.w, out_w));
+    let (ty, tx) = (linear_taps(x.h, out_h), RowTaps::new(x.w, out_w));
     let mut out = Buf::overwritten(x.c * out_h * out_w);
     out.par_chunks_mut(out_h * out_w)
         .zip(x.data.par_chunks(x.h * x.w))
-        .for_each(|(dst, src)| resize_plane(src, x.w, &ty, &tx, dst));
+        .for_each(|(dst, src)| resize_plane(src, &ty, &tx, dst));
     Planes::new(x.c, out_h, out_w, out)
 }
 
@@ -309,11 +341,11 @@ mod tests {
         ] {
             let h = 3;
             let src = random(h * w, (w * 7 + ow) as u64);
-            let tx = linear_taps(w, ow);
+            let tx = RowTaps::new(w, ow);
             let mut want = vec![0.0; h * ow];
-            interpolate_rows_portable(&src, w, &tx, &mut want);
+            tx.interpolate_rows_portable(&src, &mut want);
             let mut got = vec![f32::NAN; h * ow];
-            interpolate_rows(&src, w, &tx, &mut got);
+            tx.interpolate_rows(&src, &mut got);
             assert!(
                 got.iter()
                     .zip(&want)
