@@ -177,8 +177,8 @@ fn lazy_scores(
         "lazy score operands"
     );
     #[cfg(target_arch = "x86_64")]
-    if dh <= KC && std::arch::is_x86_feature_detected!("avx512f") {
-        // SAFETY: AVX-512F is present; the extents are checked above, and with `dh <= KC`
+    if dh <= KC && super::math::has_exp2_16() {
+        // SAFETY: AVX-512F and DQ are present; the extents are checked above, and with `dh <= KC`
         // packed K holds its panels one after another, `dh MR` floats each.
         return unsafe { lazy_scores_avx512(k, q, dh, nk, tile, max, block_sum) };
     }
@@ -188,9 +188,9 @@ fn lazy_scores(
 /// [`lazy_scores`] on AVX-512, panel by panel (a kernel per panel height).
 ///
 /// # Safety
-/// AVX-512F must be present; the operands as checked by [`lazy_scores`], `dh <= KC`.
+/// AVX-512F and DQ must be present; the operands as checked by [`lazy_scores`], `dh <= KC`.
 #[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx512f")]
+#[target_feature(enable = "avx512f,avx512dq")]
 unsafe fn lazy_scores_avx512(
     k: &[f32],
     q: &[f32],
@@ -204,13 +204,13 @@ unsafe fn lazy_scores_avx512(
     let reference: [__m512; NR / 16] =
         std::array::from_fn(|v| _mm512_loadu_ps(max.as_ptr().add(16 * v)));
     let mut sums = [_mm512_setzero_ps(); NR / 16];
-    let mut over: __mmask16 = 0;
+    let mut highest = [_mm512_set1_ps(f32::NEG_INFINITY); NR / 16];
     for i in 0..nk.div_ceil(MR) {
         let (a, dst) = (
             k.as_ptr().add(i * dh * MR),
             tile.as_mut_ptr().add(i * MR * NR),
         );
-        let args = (dh, a, q.as_ptr(), dst, &reference, &mut sums, &mut over);
+        let args = (dh, a, q.as_ptr(), dst, &reference, &mut sums, &mut highest);
         match MR.min(nk - i * MR) {
             6 => powers_rows::<6>(args),
             5 => powers_rows::<5>(args),
@@ -223,11 +223,14 @@ unsafe fn lazy_scores_avx512(
     for (v, s) in sums.iter().enumerate() {
         _mm512_storeu_ps(block_sum.as_mut_ptr().add(16 * v), *s);
     }
-    over == 0
+    let limit = _mm512_set1_ps(LAZY_MAX);
+    highest
+        .iter()
+        .all(|&h| _mm512_cmp_ps_mask::<_CMP_GT_OQ>(h, limit) == 0)
 }
 
 /// Arguments of [`powers_rows`]: depth, K panel, Q^T, tile rows, reference maxima, running
-/// column sums, lanes that exceeded [`LAZY_MAX`].
+/// column sums, the columns' highest `s - max` so far (NaN ignored).
 #[cfg(target_arch = "x86_64")]
 type PowersArgs<'a> = (
     usize,
@@ -236,27 +239,28 @@ type PowersArgs<'a> = (
     *mut f32,
     &'a [std::arch::x86_64::__m512; NR / 16],
     &'a mut [std::arch::x86_64::__m512; NR / 16],
-    &'a mut std::arch::x86_64::__mmask16,
+    &'a mut [std::arch::x86_64::__m512; NR / 16],
 );
 
 /// `R` rows of a score tile: the micro-tile product, then `2^(s - max)` stored and summed
 /// row by row (the exact path's order of summation).
 ///
 /// # Safety
-/// AVX-512F must be present; the panel holds `dh MR` floats, Q^T `dh NR`, and `R` rows of
+/// AVX-512F and DQ must be present; the panel holds `dh MR` floats, Q^T `dh NR`, and `R` rows of
 /// `NR` floats from the tile pointer are writable.
 #[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx512f")]
+#[target_feature(enable = "avx512f,avx512dq")]
 #[inline]
-unsafe fn powers_rows<const R: usize>((dh, a, b, dst, reference, sums, over): PowersArgs) {
+unsafe fn powers_rows<const R: usize>((dh, a, b, dst, reference, sums, highest): PowersArgs) {
     use super::math::exp2_16;
     use std::arch::x86_64::*;
     let acc = tile_product::<R, false>(dh, a, b, std::ptr::null());
-    let limit = _mm512_set1_ps(LAZY_MAX);
     for (r, row) in acc.iter().enumerate() {
         for (v, &s) in row.iter().enumerate() {
             let x = _mm512_sub_ps(s, reference[v]);
-            *over |= _mm512_cmp_ps_mask::<_CMP_GT_OQ>(x, limit);
+            // One max instead of a compare and a mask-or per vector (the check against
+            // LAZY_MAX waits for the block's end); max's second operand wins over NaN.
+            highest[v] = _mm512_max_ps(x, highest[v]);
             let e = exp2_16(x);
             _mm512_storeu_ps(dst.add(r * NR + 16 * v), e);
             sums[v] = _mm512_add_ps(sums[v], e);
@@ -282,8 +286,8 @@ fn online_softmax(tile: &mut [f32], max: &mut [f32], sum: &mut [f32], rescale: &
         "softmax tile of whole rows, statistics of one row"
     );
     #[cfg(target_arch = "x86_64")]
-    if std::arch::is_x86_feature_detected!("avx512f") {
-        // SAFETY: AVX-512F is present; the lengths are checked above.
+    if super::math::has_exp2_16() {
+        // SAFETY: AVX-512F and DQ are present; the lengths are checked above.
         return unsafe { online_softmax_avx512(tile, max, sum, rescale) };
     }
     online_softmax_portable(tile, max, sum, rescale)
@@ -329,9 +333,9 @@ fn online_softmax_portable(
 /// summation as the portable version).
 ///
 /// # Safety
-/// AVX-512F must be present; `tile` holds whole rows of `NR`, the statistics `NR` each.
+/// AVX-512F and DQ must be present; `tile` holds whole rows of `NR`, the statistics `NR` each.
 #[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx512f")]
+#[target_feature(enable = "avx512f,avx512dq")]
 unsafe fn online_softmax_avx512(
     tile: &mut [f32],
     max: &mut [f32],

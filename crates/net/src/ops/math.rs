@@ -63,14 +63,17 @@ pub(crate) unsafe fn exp16(x: std::arch::x86_64::__m512) -> std::arch::x86_64::_
     _mm512_scalef_ps(y, n)
 }
 
-/// Cephes' exp2f polynomial for `2^r` on `[-1/2, 1/2]`, highest power first.
-const EXP2_POLY: [f32; 7] = [
-    1.535_336_2e-4,
-    1.339_887_4e-3,
-    9.618_437e-3,
-    5.550_332_5e-2,
-    2.402_264_8e-1,
-    6.931_472e-1,
+/// `2^r` on `[0, 1)`, highest power first: a degree-5 minimax fit of the relative error
+/// with `p(0) = 1` (Lawson's algorithm: 300 reweighted least-squares rounds on 4001 evenly
+/// spaced points, in f64), 8.3e-8 in exact arithmetic and 1.4e-7 evaluated in f32. One
+/// degree fewer than Cephes' exp2f (7e-8 in f32) saves one FMA per softmax term; the vits
+/// parity error of the depth stays at 1.4e-6 (tolerance 7.2e-5).
+const EXP2_POLY: [f32; 6] = [
+    1.867_144_5e-3,
+    9.017_001e-3,
+    5.579_993_5e-2,
+    2.401_644_4e-1,
+    6.931_513e-1,
     1.0,
 ];
 
@@ -86,40 +89,44 @@ pub(crate) const EXP2_FLUSH: f32 = -64.0;
 #[inline(always)]
 pub(crate) fn exp2(x: f32) -> f32 {
     let xc = x.clamp(EXP2_FLUSH, 127.0);
-    let (n, scale) = nearest_pow2(xc);
+    let n = xc.floor();
     let r = xc - n;
     let p = EXP2_POLY[1..].iter().fold(EXP2_POLY[0], |p, &k| p * r + k);
     if x < EXP2_FLUSH {
         0.0
     } else {
-        p * scale
+        p * f32::from_bits(((n as i32 + 127) << 23) as u32)
     }
 }
 
-/// `2^x` on 16 lanes, relative error below 2e-7 (Cephes' exp2f polynomial on
-/// `[-1/2, 1/2]`), for the attention softmax, whose scores are kept in base 2: a third
-/// fewer instructions than [`exp16`], as the range reduction needs no `ln 2` split and
-/// there is no upper clamp (large `x` give `inf`, as they should). `x < EXP2_FLUSH` (also
-/// `-inf`) gives 0; NaN stays NaN.
+/// `2^x` on 16 lanes, relative error below 2e-7, for the attention softmax, whose scores
+/// are kept in base 2. Five vector instructions besides the polynomial: `vreduceps` gives
+/// `r = x - floor(x)` in one (AVX-512DQ) and `vscalefps` multiplies by `2^floor(x)` without
+/// forming it, so there is no rounding step and no clamp (large `x` give `inf`, as they
+/// should). `x < EXP2_FLUSH` (also `-inf`) gives 0; NaN stays NaN.
 ///
 /// # Safety
-/// The CPU must support AVX-512F.
+/// The CPU must support AVX-512F and AVX-512DQ.
 #[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx512f")]
+#[target_feature(enable = "avx512f,avx512dq")]
 #[inline]
 pub(crate) unsafe fn exp2_16(x: std::arch::x86_64::__m512) -> std::arch::x86_64::__m512 {
     use std::arch::x86_64::*;
     let c = _mm512_set1_ps;
     // An unordered compare: NaN is kept.
     let keep = _mm512_cmp_ps_mask::<_CMP_NLT_UQ>(x, c(EXP2_FLUSH));
-    // max returns its second operand when one is NaN, so NaN passes through.
-    let x = _mm512_max_ps(c(EXP2_FLUSH), x);
-    let n = _mm512_roundscale_ps::<{ _MM_FROUND_TO_NEAREST_INT | _MM_FROUND_NO_EXC }>(x);
-    let r = _mm512_sub_ps(x, n);
+    let r = _mm512_reduce_ps::<{ _MM_FROUND_TO_NEG_INF | _MM_FROUND_NO_EXC }>(x);
     let p = EXP2_POLY[1..]
         .iter()
         .fold(c(EXP2_POLY[0]), |p, &k| _mm512_fmadd_ps(p, r, c(k)));
-    _mm512_maskz_scalef_ps(keep, p, n)
+    _mm512_maskz_scalef_ps(keep, p, x)
+}
+
+/// Whether [`exp2_16`] can run here.
+#[cfg(target_arch = "x86_64")]
+pub(crate) fn has_exp2_16() -> bool {
+    std::arch::is_x86_feature_detected!("avx512f")
+        && std::arch::is_x86_feature_detected!("avx512dq")
 }
 
 /// Below this |a|, erf is an odd polynomial; above, `1 - exp(q(|a|))`.
@@ -341,8 +348,8 @@ mod tests {
         xs: &[f32],
     ) -> Option<Vec<f32>> {
         use std::arch::x86_64::*;
-        if !std::arch::is_x86_feature_detected!("avx512f") {
-            eprintln!("skipped: no AVX-512F on this CPU");
+        if !has_exp2_16() {
+            eprintln!("skipped: no AVX-512F and DQ on this CPU");
             return None;
         }
         let mut out = Vec::with_capacity(xs.len());
@@ -350,7 +357,7 @@ mod tests {
             let mut lanes = [0.0f32; 16];
             lanes[..chunk.len()].copy_from_slice(chunk);
             let mut got = [0.0f32; 16];
-            // SAFETY: AVX-512F was detected above, and `f` needs nothing more.
+            // SAFETY: AVX-512F and DQ were detected above, and `f` needs nothing more.
             unsafe { _mm512_storeu_ps(got.as_mut_ptr(), f(_mm512_loadu_ps(lanes.as_ptr()))) };
             out.extend_from_slice(&got[..chunk.len()]);
         }
