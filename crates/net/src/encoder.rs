@@ -17,12 +17,12 @@ use crate::weights::Scope;
 struct Block {
     norm1: LayerNorm,
     qkv: Linear,
+    /// The attention's output projection with LayerScale `ls1` folded in.
     proj: Linear,
-    ls1: Vec<f32>,
     norm2: LayerNorm,
     fc1: Linear,
+    /// The MLP's second layer with LayerScale `ls2` folded in.
     fc2: Linear,
-    ls2: Vec<f32>,
 }
 
 /// A positional embedding resampled to a `(hp, wp)` patch grid.
@@ -58,6 +58,16 @@ fn linear(vb: &mut Scope, name: &str, out: usize, inp: usize) -> Result<Linear> 
     Ok(Linear::new(&weight, vb.get("bias", &[out])?))
 }
 
+/// A linear layer followed by LayerScale `gamma` (`name`, `[out]`), folded together.
+fn scaled_linear(vb: &mut Scope, name: &str, gamma: &str, dims: [usize; 2]) -> Result<Linear> {
+    let [out, inp] = dims;
+    let gamma = vb.get(gamma, &[out])?;
+    let mut vb = vb.pp(name);
+    let weight = vb.get("weight", &[out, inp])?;
+    let bias = vb.get("bias", &[out])?;
+    Ok(Linear::with_layer_scale(&weight, &bias, &gamma))
+}
+
 /// Working buffers of the blocks, allocated once per forward pass.
 struct Buffers {
     normed: Buf,
@@ -82,12 +92,10 @@ impl Encoder {
             let block = Block {
                 norm1: layer_norm(&mut b, "norm1", d)?,
                 qkv: linear(&mut b, "attn.qkv", 3 * d, d)?,
-                proj: linear(&mut b, "attn.proj", d, d)?,
-                ls1: b.get("ls1.gamma", &[d])?,
+                proj: scaled_linear(&mut b, "attn.proj", "ls1.gamma", [d, d])?,
                 norm2: layer_norm(&mut b, "norm2", d)?,
                 fc1: linear(&mut b, "mlp.fc1", m, d)?,
-                fc2: linear(&mut b, "mlp.fc2", d, m)?,
-                ls2: b.get("ls2.gamma", &[d])?,
+                fc2: scaled_linear(&mut b, "mlp.fc2", "ls2.gamma", [d, m])?,
             };
             // Blocks after l_3 cannot affect the output (spec 4.6).
             if i <= cfg.intermediate_layers[3] {
@@ -167,11 +175,9 @@ impl Encoder {
             b.qkv
                 .forward_parts(&buf.normed, &mut buf.qkv, d / self.heads);
             attention(&buf.qkv, t, d, self.heads, &mut buf.heads);
-            b.proj.forward(&buf.heads, z, Epilogue::AddScaled(&b.ls1));
+            b.proj.forward(&buf.heads, z, Epilogue::Add);
         });
         trace.timed(Phase::EncoderOther, || b.norm2.forward(z, &mut buf.normed));
-        trace.timed(Phase::Mlp, || {
-            mlp_residual(&b.fc1, &b.fc2, &buf.normed, z, &b.ls2)
-        });
+        trace.timed(Phase::Mlp, || mlp_residual(&b.fc1, &b.fc2, &buf.normed, z));
     }
 }

@@ -60,13 +60,13 @@ impl Planes {
 
 /// What a [`Linear`] does with `x W^T + b`.
 #[derive(Clone, Copy)]
-pub(crate) enum Epilogue<'a> {
+pub(crate) enum Epilogue {
     /// Store it.
     Store,
     /// Store GELU of it.
     Gelu,
-    /// Add `gamma (.) it` to the output (LayerScale residual).
-    AddScaled(&'a [f32]),
+    /// Add it to the output (a residual; with [`Linear::with_layer_scale`], LayerScale's).
+    Add,
 }
 
 /// Most rows per parallel task of a [`Linear`] (a multiple of the micro-tile height).
@@ -129,6 +129,21 @@ impl Linear {
         }
     }
 
+    /// The layer `gamma (.) (x W^T + b)` (LayerScale, `gamma` per output), folded into the
+    /// weights and bias at load as `x (gamma (.) W)^T + gamma (.) b`: the residual add then
+    /// needs no product buffer and no pass of its own ([`Epilogue::Add`]). The same
+    /// products, rounded once more each (the vits depth moved by 1e-7, tolerance 7e-5).
+    pub fn with_layer_scale(weight: &[f32], bias: &[f32], gamma: &[f32]) -> Linear {
+        let k = weight.len() / gamma.len();
+        let weight: Vec<f32> = weight
+            .chunks_exact(k)
+            .zip(gamma)
+            .flat_map(|(row, &g)| row.iter().map(move |&w| g * w))
+            .collect();
+        let bias = bias.iter().zip(gamma).map(|(&b, &g)| g * b).collect();
+        Linear::new(&weight, bias)
+    }
+
     /// Output width.
     pub fn out_dim(&self) -> usize {
         self.bias.len()
@@ -142,7 +157,7 @@ impl Linear {
         for_each_row_block(out, n, |r0, out| {
             let m = out.len() / n;
             let x = &x[r0 * self.k..][..m * self.k];
-            scratch::with_scratch(self.block_scratch(m, epilogue), 0, |s, _| {
+            scratch::with_scratch(self.block_scratch(m), 0, |s, _| {
                 self.block(x, out, epilogue, s)
             });
         });
@@ -163,7 +178,7 @@ impl Linear {
         for_each_row_range(rows, |r0, r1| {
             let m = r1 - r0;
             let x = &x[r0 * self.k..][..m * self.k];
-            let work = self.block_scratch(m, Epilogue::Store);
+            let work = self.block_scratch(m);
             scratch::with_scratch(m * n, work, |product, s| {
                 self.block(x, product, Epilogue::Store, s);
                 for (r, row) in product.chunks_exact(n).enumerate() {
@@ -184,51 +199,35 @@ impl Linear {
     }
 
     /// Scratch floats [`Linear::block`] needs for `m` rows.
-    fn block_scratch(&self, m: usize, epilogue: Epilogue) -> usize {
-        let product = match epilogue {
-            Epilogue::AddScaled(_) => m * self.out_dim(),
-            _ => 0,
-        };
-        gemm::packed_a_len(m, self.k) + product
+    fn block_scratch(&self, m: usize) -> usize {
+        gemm::packed_a_len(m, self.k)
     }
 
     /// One row block: `x[m, in]` to `out[m, out]` per `epilogue`, in `scratch`.
     fn block(&self, x: &[f32], out: &mut [f32], epilogue: Epilogue, scratch: &mut [f32]) {
         let (n, k) = (self.out_dim(), self.k);
         let m = x.len() / k;
-        let (packed, tmp) = scratch.split_at_mut(gemm::packed_a_len(m, k));
+        let packed = &mut scratch[..gemm::packed_a_len(m, k)];
         gemm::pack_a(MatRef::rows(x, k), m, k, packed);
-        let product = |target: &mut [f32]| {
-            for row in target.chunks_exact_mut(n) {
-                row.copy_from_slice(&self.bias);
+        for row in out.chunks_exact_mut(n) {
+            match epilogue {
+                Epilogue::Add => row.iter_mut().zip(&self.bias).for_each(|(o, &b)| *o += b),
+                _ => row.copy_from_slice(&self.bias),
             }
-            gemm::gemm_packed(m, n, k, packed, &self.weight, target, n, true);
-        };
-        match epilogue {
-            Epilogue::Store => product(out),
-            Epilogue::Gelu => {
-                product(out);
-                math::gelu_inplace(out);
-            }
-            Epilogue::AddScaled(gamma) => {
-                let tmp = &mut tmp[..m * n];
-                product(tmp);
-                for (o, t) in out.chunks_exact_mut(n).zip(tmp.chunks_exact(n)) {
-                    o.iter_mut()
-                        .zip(t)
-                        .zip(gamma)
-                        .for_each(|((o, &t), &g)| *o += g * t);
-                }
-            }
+        }
+        gemm::gemm_packed(m, n, k, packed, &self.weight, out, n, true);
+        if let Epilogue::Gelu = epilogue {
+            math::gelu_inplace(out);
         }
     }
 }
 
-/// The transformer MLP with its LayerScale residual, `z += gamma (.) fc2(GELU(fc1(x)))`,
+/// The transformer MLP with its residual, `z += fc2(GELU(fc1(x)))` (`fc2` carrying the
+/// LayerScale, see [`Linear::with_layer_scale`]),
 /// fused per row block: the block's hidden activations (`ROW_BLOCK x 4 D`) go from fc1 to
 /// fc2 through L2 instead of a `T x 4 D` buffer written to and read back from memory. The
 /// same row blocks and operations as two [`Linear::forward`] calls, so bit-identical.
-pub(crate) fn mlp_residual(fc1: &Linear, fc2: &Linear, x: &[f32], z: &mut [f32], gamma: &[f32]) {
+pub(crate) fn mlp_residual(fc1: &Linear, fc2: &Linear, x: &[f32], z: &mut [f32]) {
     let (d, hidden) = (fc1.k, fc1.out_dim());
     assert!(
         fc2.k == hidden && fc2.out_dim() == d && x.len() == z.len(),
@@ -237,12 +236,10 @@ pub(crate) fn mlp_residual(fc1: &Linear, fc2: &Linear, x: &[f32], z: &mut [f32],
     for_each_row_block(z, d, |r0, z| {
         let m = z.len() / d;
         let x = &x[r0 * d..][..m * d];
-        let work = fc1
-            .block_scratch(m, Epilogue::Gelu)
-            .max(fc2.block_scratch(m, Epilogue::AddScaled(gamma)));
+        let work = fc1.block_scratch(m).max(fc2.block_scratch(m));
         scratch::with_scratch(m * hidden, work, |h, s| {
             fc1.block(x, h, Epilogue::Gelu, s);
-            fc2.block(h, z, Epilogue::AddScaled(gamma), s);
+            fc2.block(h, z, Epilogue::Add, s);
         });
     });
 }
@@ -259,14 +256,13 @@ mod tests {
         let x = random(rows * d, 31);
         let fc1 = Linear::new(&random(hidden * d, 32), random(hidden, 33));
         let fc2 = Linear::new(&random(d * hidden, 34), random(d, 35));
-        let gamma = random(d, 36);
         let z0 = random(rows * d, 37);
         let mut h = vec![0.0; rows * hidden];
         fc1.forward(&x, &mut h, Epilogue::Gelu);
         let mut want = z0.clone();
-        fc2.forward(&h, &mut want, Epilogue::AddScaled(&gamma));
+        fc2.forward(&h, &mut want, Epilogue::Add);
         let mut got = z0;
-        mlp_residual(&fc1, &fc2, &x, &mut got, &gamma);
+        mlp_residual(&fc1, &fc2, &x, &mut got);
         assert!(got
             .iter()
             .zip(&want)
@@ -367,9 +363,14 @@ mod tests {
         lin.forward(&x, &mut out, Epilogue::Gelu);
         let gelu: Vec<f32> = expected.iter().map(|&v| math::gelu(v)).collect();
         assert_close(&out, &gelu, 1e-6, "linear + gelu");
-        let gamma = random(n, 14);
         let mut acc = vec![0.5; rows * n];
-        lin.forward(&x, &mut acc, Epilogue::AddScaled(&gamma));
+        lin.forward(&x, &mut acc, Epilogue::Add);
+        let residual: Vec<f32> = expected.iter().map(|&v| 0.5 + v).collect();
+        assert_close(&acc, &residual, 1e-6, "linear + residual");
+        let gamma = random(n, 14);
+        let scaled_lin = Linear::with_layer_scale(&weight, &bias, &gamma);
+        let mut acc = vec![0.5; rows * n];
+        scaled_lin.forward(&x, &mut acc, Epilogue::Add);
         let scaled: Vec<f32> = expected
             .iter()
             .enumerate()

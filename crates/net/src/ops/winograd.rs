@@ -125,6 +125,9 @@ impl Winograd {
     /// (`v_step` apart): channel `c` is row `c`, tile `(ty, tx)` is column `(ty - ty0) row_tiles + tx`.
     #[allow(clippy::too_many_arguments)]
     #[target_feature(enable = "avx512f")]
+    // Compiled on its own, like the output transform, so that how LLVM inlines them into
+    // the band (and their speed) does not move with unrelated changes.
+    #[inline(never)]
     unsafe fn input_transform(
         &self,
         x: &Planes,
@@ -223,6 +226,7 @@ impl Winograd {
     /// bias, into `dst`.
     #[allow(clippy::too_many_arguments)]
     #[target_feature(enable = "avx512f")]
+    #[inline(never)]
     unsafe fn output_transform(
         &self,
         x: &Planes,
@@ -251,12 +255,11 @@ impl Winograd {
                         *v = _mm512_loadu_ps(m.as_ptr().add(p * m_step + o * nt + n));
                     }
                     // Rows of A^T: [1 1 1 0], [0 1 -1 -1].
-                    let t0: [__m512; 4] = std::array::from_fn(|j| {
-                        _mm512_add_ps(_mm512_add_ps(q[0][j], q[1][j]), q[2][j])
-                    });
-                    let t1: [__m512; 4] = std::array::from_fn(|j| {
-                        _mm512_sub_ps(_mm512_sub_ps(q[1][j], q[2][j]), q[3][j])
-                    });
+                    let (mut t0, mut t1) = ([_mm512_setzero_ps(); 4], [_mm512_setzero_ps(); 4]);
+                    for j in 0..4 {
+                        t0[j] = _mm512_add_ps(_mm512_add_ps(q[0][j], q[1][j]), q[2][j]);
+                        t1[j] = _mm512_sub_ps(_mm512_sub_ps(q[1][j], q[2][j]), q[3][j]);
+                    }
                     for (r, t) in [t0, t1].iter().enumerate() {
                         let y = 2 * ty + r;
                         if y >= h {
@@ -295,21 +298,25 @@ fn point_stride(len: usize) -> usize {
     len.next_multiple_of(PAGE_FLOATS) + super::pool::LINE_FLOATS
 }
 
-/// Rows of `B^T d` for `B^T` = [1 0 -1 0], [0 1 1 0], [0 -1 1 0], [0 1 0 -1].
+/// Rows of `B^T d` for `B^T` = [1 0 -1 0], [0 1 1 0], [0 -1 1 0], [0 1 0 -1]. A plain loop,
+/// not `array::from_fn` closures: LLVM once left such a closure out of line here (a call per
+/// vector), which made the fusion and head phases 5-10 % slower after an unrelated change.
 #[target_feature(enable = "avx512f")]
+#[inline]
 fn transform_rows(d: &[[__m512; 4]; 4]) -> [[__m512; 4]; 4] {
-    std::array::from_fn(|i| {
-        std::array::from_fn(|j| match i {
-            0 => _mm512_sub_ps(d[0][j], d[2][j]),
-            1 => _mm512_add_ps(d[1][j], d[2][j]),
-            2 => _mm512_sub_ps(d[2][j], d[1][j]),
-            _ => _mm512_sub_ps(d[1][j], d[3][j]),
-        })
-    })
+    let mut t = [[_mm512_setzero_ps(); 4]; 4];
+    for j in 0..4 {
+        t[0][j] = _mm512_sub_ps(d[0][j], d[2][j]);
+        t[1][j] = _mm512_add_ps(d[1][j], d[2][j]);
+        t[2][j] = _mm512_sub_ps(d[2][j], d[1][j]);
+        t[3][j] = _mm512_sub_ps(d[1][j], d[3][j]);
+    }
+    t
 }
 
 /// One row of `(B^T d) B`: the same combination along the columns.
 #[target_feature(enable = "avx512f")]
+#[inline]
 fn transform_row(t: &[__m512; 4]) -> [__m512; 4] {
     [
         _mm512_sub_ps(t[0], t[2]),
