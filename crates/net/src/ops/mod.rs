@@ -166,7 +166,9 @@ impl Linear {
     /// `x[rows, in] W^T + b` with its output columns split into matrices of `part` columns:
     /// `out` is `[out / part][rows][part]`, column `j part + c` of row `r` at
     /// `(j rows + r) part + c`. The attention reads each head's q, k and v in this layout
-    /// as contiguous matrices; each row block is rearranged while it is in cache.
+    /// as contiguous matrices. When a part is whole weight panels (a head of 64 = the
+    /// micro-tile width), each part's product is written into its matrix directly (row
+    /// stride `part`); otherwise each row block is rearranged while it is in cache.
     pub fn forward_parts(&self, x: &[f32], out: &mut [f32], part: usize) {
         let n = self.out_dim();
         let rows = x.len() / self.k;
@@ -175,23 +177,32 @@ impl Linear {
             "linear parts output size"
         );
         let dst = SharedOut(out.as_mut_ptr());
+        // Rows [r0, r0 + m) of part matrix j: `m part` values inside `out` (checked above).
+        let part_rows = |j: usize, r0: usize, m: usize| {
+            // SAFETY: each caller asks for rows of its own task only, disjoint from every
+            // other task's; `out` outlives the parallel loop.
+            unsafe {
+                std::slice::from_raw_parts_mut(dst.get().add((j * rows + r0) * part), m * part)
+            }
+        };
         for_each_row_range(rows, |r0, r1| {
             let m = r1 - r0;
             let x = &x[r0 * self.k..][..m * self.k];
-            let work = self.block_scratch(m);
-            scratch::with_scratch(m * n, work, |product, s| {
+            if part.is_multiple_of(gemm::NR) {
+                scratch::with_scratch(self.block_scratch(m), 0, |s, _| {
+                    let packed = self.pack_rows(x, s);
+                    for j in 0..n / part {
+                        let out = part_rows(j, r0, m);
+                        self.product(packed, j * part, part, out, Epilogue::Store);
+                    }
+                });
+                return;
+            }
+            scratch::with_scratch(m * n, self.block_scratch(m), |product, s| {
                 self.block(x, product, Epilogue::Store, s);
                 for (r, row) in product.chunks_exact(n).enumerate() {
                     for (j, values) in row.chunks_exact(part).enumerate() {
-                        // SAFETY: row r0 + r of part matrix j: `part` values inside `out`
-                        // (checked above), in this task's rows only; `out` outlives the loop.
-                        unsafe {
-                            std::slice::from_raw_parts_mut(
-                                dst.get().add((j * rows + r0 + r) * part),
-                                part,
-                            )
-                            .copy_from_slice(values)
-                        };
+                        part_rows(j, r0 + r, 1).copy_from_slice(values);
                     }
                 }
             });
@@ -205,17 +216,31 @@ impl Linear {
 
     /// One row block: `x[m, in]` to `out[m, out]` per `epilogue`, in `scratch`.
     fn block(&self, x: &[f32], out: &mut [f32], epilogue: Epilogue, scratch: &mut [f32]) {
-        let (n, k) = (self.out_dim(), self.k);
-        let m = x.len() / k;
-        let packed = &mut scratch[..gemm::packed_a_len(m, k)];
-        gemm::pack_a(MatRef::rows(x, k), m, k, packed);
-        for row in out.chunks_exact_mut(n) {
+        let packed = self.pack_rows(x, scratch);
+        self.product(packed, 0, self.out_dim(), out, epilogue);
+    }
+
+    /// Packs the row block `x[m, in]` as the left operand, into the front of `scratch`.
+    fn pack_rows<'s>(&self, x: &[f32], scratch: &'s mut [f32]) -> &'s [f32] {
+        let m = x.len() / self.k;
+        let packed = &mut scratch[..gemm::packed_a_len(m, self.k)];
+        gemm::pack_a(MatRef::rows(x, self.k), m, self.k, packed);
+        packed
+    }
+
+    /// Output columns `c0 .. c0 + w` of a packed row block per `epilogue`, into `out`
+    /// (`[m, w]`); `c0` starts a weight panel.
+    fn product(&self, packed: &[f32], c0: usize, w: usize, out: &mut [f32], epilogue: Epilogue) {
+        let bias = &self.bias[c0..c0 + w];
+        for row in out.chunks_exact_mut(w) {
             match epilogue {
-                Epilogue::Add => row.iter_mut().zip(&self.bias).for_each(|(o, &b)| *o += b),
-                _ => row.copy_from_slice(&self.bias),
+                Epilogue::Add => row.iter_mut().zip(bias).for_each(|(o, &b)| *o += b),
+                _ => row.copy_from_slice(bias),
             }
         }
-        gemm::gemm_packed(m, n, k, packed, &self.weight, out, n, true);
+        // Panel c0 / NR of the packed weight starts at (c0 / NR) k NR = c0 k.
+        let weight = &self.weight[c0 * self.k..];
+        gemm::gemm_packed(out.len() / w, w, self.k, packed, weight, out, w, true);
         if let Epilogue::Gelu = epilogue {
             math::gelu_inplace(out);
         }
@@ -323,7 +348,18 @@ mod tests {
 
     #[test]
     fn linear_parts_rearrange_the_plain_output() {
-        let (rows, k, n, part) = (2 * ROW_BLOCK + 5, 9, 12, 4);
+        // Parts narrower than a weight panel (rearranged) and of whole panels (direct).
+        for (n, part) in [
+            (12, 4),
+            (3 * gemm::NR, gemm::NR),
+            (4 * gemm::NR, 2 * gemm::NR),
+        ] {
+            linear_parts_case(n, part);
+        }
+    }
+
+    fn linear_parts_case(n: usize, part: usize) {
+        let (rows, k) = (2 * ROW_BLOCK + 5, 9);
         let x = random(rows * k, 51);
         let lin = Linear::new(&random(n * k, 52), random(n, 53));
         let mut plain = vec![0.0; rows * n];
