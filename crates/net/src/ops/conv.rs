@@ -69,7 +69,9 @@ impl PackedWeight {
                             row.fill(b);
                         }
                     }
-                    gemm_packed_raw(self.m, cols, self.k, &self.data, packed, base, n, true);
+                    gemm_packed_raw(
+                        self.m, cols, self.k, &self.data, packed, None, base, n, true,
+                    );
                 }
             });
         });

@@ -182,16 +182,34 @@ pub fn gemm_packed(
     ldc: usize,
     accumulate: bool,
 ) {
+    gemm_packed_bias(m, n, k, a, b, None, c, ldc, accumulate)
+}
+
+/// [`gemm_packed`] plus `bias[j]` on every row's column `j`, added by the micro-kernel with
+/// the first depth block (as `(C + bias) + A B` when accumulating, `bias + A B` otherwise:
+/// the same sums as filling or adding the bias first, without that pass over `C`).
+#[allow(clippy::too_many_arguments)]
+pub fn gemm_packed_bias(
+    m: usize,
+    n: usize,
+    k: usize,
+    a: &[f32],
+    b: &[f32],
+    bias: Option<&[f32]>,
+    c: &mut [f32],
+    ldc: usize,
+    accumulate: bool,
+) {
     assert!(
         m == 0 || n == 0 || (m - 1) * ldc + n <= c.len(),
         "gemm output too small"
     );
     // SAFETY: the output extent is checked above; operand extents inside.
-    unsafe { gemm_packed_raw(m, n, k, a, b, c.as_mut_ptr(), ldc, accumulate) }
+    unsafe { gemm_packed_raw(m, n, k, a, b, bias, c.as_mut_ptr(), ldc, accumulate) }
 }
 
-/// [`gemm_packed`] writing through a raw pointer, for callers that fill disjoint parts of
-/// one output from several threads.
+/// [`gemm_packed_bias`] writing through a raw pointer, for callers that fill disjoint parts
+/// of one output from several threads.
 ///
 /// # Safety
 /// Every `c + i * ldc + j` with `i < m`, `j < n` must be valid for reads and writes and not
@@ -203,21 +221,28 @@ pub(crate) unsafe fn gemm_packed_raw(
     k: usize,
     a: &[f32],
     b: &[f32],
+    bias: Option<&[f32]>,
     c: *mut f32,
     ldc: usize,
     accumulate: bool,
 ) {
     assert!(
-        a.len() >= packed_a_len(m, k) && b.len() >= packed_b_len(k, n),
+        a.len() >= packed_a_len(m, k)
+            && b.len() >= packed_b_len(k, n)
+            && bias.is_none_or(|b| b.len() >= n),
         "gemm operands too small"
     );
     if m == 0 || n == 0 {
         return;
     }
     if k == 0 {
-        if !accumulate {
-            for i in 0..m {
-                std::ptr::write_bytes(c.add(i * ldc), 0, n);
+        for i in 0..m {
+            let row = std::slice::from_raw_parts_mut(c.add(i * ldc), n);
+            match (accumulate, bias) {
+                (true, Some(b)) => row.iter_mut().zip(b).for_each(|(v, &b)| *v += b),
+                (false, Some(b)) => row.copy_from_slice(&b[..n]),
+                (true, None) => {}
+                (false, None) => row.fill(0.0),
             }
         }
         return;
@@ -228,6 +253,7 @@ pub(crate) unsafe fn gemm_packed_raw(
     for p0 in (0..k).step_by(KC) {
         let kc = KC.min(k - p0);
         let add = accumulate || p0 > 0;
+        let block_bias = bias.filter(|_| p0 == 0);
         for i0 in (0..panels).step_by(MC_PANELS) {
             for j in 0..b_panels {
                 let nr = NR.min(n - j * NR);
@@ -252,10 +278,12 @@ pub(crate) unsafe fn gemm_packed_raw(
                     let part = (i - i0) % (NR / 16);
                     let pf = next.wrapping_add(part * kc * 16);
                     let kernel = pf_kernels[mr - 1];
+                    let bias = block_bias.map_or(std::ptr::null(), |b| b.as_ptr().add(j * NR));
                     kernel(
                         kc,
                         ap,
                         bp,
+                        bias,
                         c.add(i * MR * ldc + j * NR),
                         ldc,
                         mr,
@@ -269,9 +297,11 @@ pub(crate) unsafe fn gemm_packed_raw(
     }
 }
 
-/// A micro-kernel: `C[mr x nr] (+)= A_panel B_panel` over `kc` steps; the prefetching
-/// ones also ask for `kc` lines from the last argument on into L2.
-type Kernel = unsafe fn(usize, &[f32], &[f32], *mut f32, usize, usize, usize, bool, *const f32);
+/// A micro-kernel: `C[mr x nr] (+)= A_panel B_panel (+ bias)` over `kc` steps (no bias when
+/// its pointer, the fourth argument, is null); the prefetching ones also ask for `kc` lines
+/// from the last argument on into L2.
+type Kernel =
+    unsafe fn(usize, &[f32], &[f32], *const f32, *mut f32, usize, usize, usize, bool, *const f32);
 
 /// The micro-kernels for each panel height `1..=MR` (entry `mr - 1`), without and with
 /// prefetching: a partial last panel (32 or 64 output channels are 6 panels of 6 rows minus
@@ -308,6 +338,7 @@ unsafe fn kernel_portable(
     kc: usize,
     a: &[f32],
     b: &[f32],
+    bias: *const f32,
     c: *mut f32,
     ldc: usize,
     mr: usize,
@@ -326,7 +357,12 @@ unsafe fn kernel_portable(
     for (r, row) in acc.iter().enumerate().take(mr) {
         for (q, &v) in row.iter().enumerate().take(nr) {
             let dst = c.add(r * ldc + q);
-            *dst = if add { *dst + v } else { v };
+            *dst = match (add, bias.is_null()) {
+                (true, true) => *dst + v,
+                (true, false) => (*dst + *bias.add(q)) + v,
+                (false, true) => v,
+                (false, false) => *bias.add(q) + v,
+            };
         }
     }
 }
@@ -376,7 +412,8 @@ pub(crate) unsafe fn tile_product<const R: usize, const PREFETCH: bool>(
 /// on are neither computed nor stored.
 ///
 /// # Safety
-/// The CPU must support AVX-512F; `c + r * ldc + q` must be valid for `r < mr.min(R)`, `q < nr`.
+/// The CPU must support AVX-512F; `c + r * ldc + q` must be valid for `r < mr.min(R)`, `q < nr`,
+/// and a non-null `bias` for `q < nr`.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f")]
 #[allow(clippy::too_many_arguments)]
@@ -384,6 +421,7 @@ unsafe fn kernel_avx512<const R: usize, const PREFETCH: bool>(
     kc: usize,
     a: &[f32],
     b: &[f32],
+    bias: *const f32,
     c: *mut f32,
     ldc: usize,
     mr: usize,
@@ -401,6 +439,9 @@ unsafe fn kernel_avx512<const R: usize, const PREFETCH: bool>(
     // lie past the tile; wrapping arithmetic keeps forming them well-defined.
     let at = |r: usize, q: usize| c.wrapping_add(r * ldc + q * 16);
     let acc = tile_product::<R, PREFETCH>(kc, a.as_ptr(), b.as_ptr(), prefetch);
+    let bias: Option<[__m512; 4]> = (!bias.is_null()).then(|| {
+        std::array::from_fn(|q| _mm512_maskz_loadu_ps(masks[q], bias.wrapping_add(q * 16)))
+    });
     for (r, row) in acc.iter().enumerate() {
         if r >= mr {
             break;
@@ -408,11 +449,12 @@ unsafe fn kernel_avx512<const R: usize, const PREFETCH: bool>(
         for (q, &v) in row.iter().enumerate() {
             // The block's products are summed on their own and then added to C: blocked
             // summation, more accurate than accumulating onto C (bias, residual) directly.
-            let v = if add {
-                _mm512_add_ps(v, _mm512_maskz_loadu_ps(masks[q], at(r, q)))
-            } else {
-                v
+            let base = add.then(|| _mm512_maskz_loadu_ps(masks[q], at(r, q)));
+            let base = match (base, bias) {
+                (Some(c), Some(b)) => Some(_mm512_add_ps(c, b[q])),
+                (c, b) => c.or(b.map(|b| b[q])),
             };
+            let v = base.map_or(v, |base| _mm512_add_ps(base, v));
             _mm512_mask_storeu_ps(at(r, q), masks[q], v);
         }
     }
@@ -453,7 +495,20 @@ mod tests {
         match kernel {
             None => gemm_packed(m, n, k, &pa, &pb, c, ldc, add),
             // Drive one kernel directly over a single tile (m <= MR, n <= NR).
-            Some(kern) => unsafe { kern(k, &pa, &pb, c.as_mut_ptr(), ldc, m, n, add, pb.as_ptr()) },
+            Some(kern) => unsafe {
+                kern(
+                    k,
+                    &pa,
+                    &pb,
+                    std::ptr::null(),
+                    c.as_mut_ptr(),
+                    ldc,
+                    m,
+                    n,
+                    add,
+                    pb.as_ptr(),
+                )
+            },
         }
     }
 
@@ -549,6 +604,73 @@ mod tests {
                         "padding untouched"
                     );
                 }
+            }
+        }
+    }
+
+    #[test]
+    fn kernels_add_the_bias_as_if_it_were_filled_first() {
+        let mut kernels: Vec<Kernel> = vec![kernel_portable];
+        #[cfg(target_arch = "x86_64")]
+        if std::arch::is_x86_feature_detected!("avx512f") {
+            kernels.push(kernel_avx512::<6, false>);
+            kernels.push(kernel_avx512::<6, true>);
+        }
+        for kern in kernels {
+            for &(m, n, k) in &[(6, 64, 9), (4, 17, 4), (1, 63, 2)] {
+                let (a, b, bias) = (random(m * k, 71), random(k * n, 72), random(n, 73));
+                let (mut pa, mut pb) =
+                    (vec![0.0; packed_a_len(m, k)], vec![0.0; packed_b_len(k, n)]);
+                pack_a(MatRef::rows(&a, k), m, k, &mut pa);
+                pack_b(MatRef::rows(&b, n), k, n, &mut pb);
+                let c0 = random(m * n, 74);
+                let tile = |bias: *const f32, add: bool| {
+                    let mut c = c0.clone();
+                    // SAFETY: one tile of m <= MR rows, n <= NR columns, operands packed above.
+                    unsafe { kern(k, &pa, &pb, bias, c.as_mut_ptr(), n, m, n, add, pb.as_ptr()) };
+                    c
+                };
+                let product = tile(std::ptr::null(), false);
+                for add in [false, true] {
+                    let got = tile(bias.as_ptr(), add);
+                    for (i, (&g, &p)) in got.iter().zip(&product).enumerate() {
+                        let filled = if add {
+                            c0[i] + bias[i % n]
+                        } else {
+                            bias[i % n]
+                        };
+                        assert_eq!(g.to_bits(), (filled + p).to_bits(), "add {add}, value {i}");
+                    }
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn biased_gemm_adds_the_bias_once() {
+        // Several depth blocks (the bias belongs to the first only), partial tiles, k = 0.
+        for &(m, n, k) in &[(13, 70, 2 * KC + 5), (7, 5, 1), (6, 64, 0)] {
+            let (a, b, bias) = (random(m * k, 81), random(k * n, 82), random(n, 83));
+            let (mut pa, mut pb) = (vec![0.0; packed_a_len(m, k)], vec![0.0; packed_b_len(k, n)]);
+            pack_a(MatRef::rows(&a, k), m, k, &mut pa);
+            pack_b(MatRef::rows(&b, n), k, n, &mut pb);
+            let c0 = random(m * n, 84);
+            for accumulate in [false, true] {
+                let mut got = c0.clone();
+                gemm_packed_bias(m, n, k, &pa, &pb, Some(&bias), &mut got, n, accumulate);
+                let mut want = c0.clone();
+                for row in want.chunks_exact_mut(n) {
+                    for (v, &b) in row.iter_mut().zip(&bias) {
+                        *v = if accumulate { *v + b } else { b };
+                    }
+                }
+                gemm_packed(m, n, k, &pa, &pb, &mut want, n, true);
+                assert!(
+                    got.iter()
+                        .zip(&want)
+                        .all(|(g, w)| g.to_bits() == w.to_bits()),
+                    "{m}x{n}x{k}, accumulate {accumulate}"
+                );
             }
         }
     }

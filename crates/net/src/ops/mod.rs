@@ -231,16 +231,11 @@ impl Linear {
     /// Output columns `c0 .. c0 + w` of a packed row block per `epilogue`, into `out`
     /// (`[m, w]`); `c0` starts a weight panel.
     fn product(&self, packed: &[f32], c0: usize, w: usize, out: &mut [f32], epilogue: Epilogue) {
-        let bias = &self.bias[c0..c0 + w];
-        for row in out.chunks_exact_mut(w) {
-            match epilogue {
-                Epilogue::Add => row.iter_mut().zip(bias).for_each(|(o, &b)| *o += b),
-                _ => row.copy_from_slice(bias),
-            }
-        }
+        let bias = Some(&self.bias[c0..c0 + w]);
+        let add = matches!(epilogue, Epilogue::Add);
         // Panel c0 / NR of the packed weight starts at (c0 / NR) k NR = c0 k.
         let weight = &self.weight[c0 * self.k..];
-        gemm::gemm_packed(out.len() / w, w, self.k, packed, weight, out, w, true);
+        gemm::gemm_packed_bias(out.len() / w, w, self.k, packed, weight, bias, out, w, add);
         if let Epilogue::Gelu = epilogue {
             math::gelu_inplace(out);
         }
