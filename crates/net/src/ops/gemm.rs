@@ -250,49 +250,61 @@ pub(crate) unsafe fn gemm_packed_raw(
     let kernels = select_kernels();
     let panels = m.div_ceil(MR);
     let b_panels = n.div_ceil(NR);
-    for p0 in (0..k).step_by(KC) {
+    let (groups, depth_blocks) = (panels.div_ceil(MC_PANELS), k.div_ceil(KC));
+    // Step `s` of the loop as (row group, B panel, depth block). With several B panels,
+    // group by group and panel by panel, every depth block of a group's tiles in a row:
+    // their C tiles (MC_PANELS x 1.5 KB) stay in L1 between depth blocks (fc1 shape +2 %
+    // over depth blocks outermost). With one B panel (the attention's P V), depth blocks
+    // outermost, so that each depth block of it is loaded once for all row groups.
+    let step = |s: usize| {
+        if b_panels == 1 {
+            (s % groups, 0, s / groups)
+        } else {
+            (
+                s / (b_panels * depth_blocks),
+                s / depth_blocks % b_panels,
+                s % depth_blocks,
+            )
+        }
+    };
+    let steps = groups * b_panels * depth_blocks;
+    for s in 0..steps {
+        let (g, j, d) = step(s);
+        let (i0, p0) = (g * MC_PANELS, d * KC);
         let kc = KC.min(k - p0);
         let add = accumulate || p0 > 0;
         let block_bias = bias.filter(|_| p0 == 0);
-        for i0 in (0..panels).step_by(MC_PANELS) {
-            for j in 0..b_panels {
-                let nr = NR.min(n - j * NR);
-                let bp = &b[(j * k + p0) * NR..][..kc * NR];
-                // The next B panel (weights come from L3: without this, each panel's first
-                // call waits for it, -20 % measured) is fetched into L2 while this one is in
-                // use. It is `kc x NR / 16` lines; each call asks for a quarter, `kc` lines.
-                // After the last panel of the last row group comes the next depth block's
-                // first panel (+1-4 % on the MLP and qkv shapes with weights from L3).
-                let next = if j + 1 < b_panels {
-                    Some(((j + 1) * k + p0) * NR)
-                } else if i0 + MC_PANELS >= panels && p0 + KC < k {
-                    Some((p0 + KC) * NR)
-                } else {
-                    None
-                };
-                let pf_kernels = &kernels[next.is_some() as usize];
-                let next = b.as_ptr().wrapping_add(next.unwrap_or(0));
-                for i in i0..panels.min(i0 + MC_PANELS) {
-                    let mr = MR.min(m - i * MR);
-                    let ap = &a[(p0 * panels + i * kc) * MR..][..kc * MR];
-                    let part = (i - i0) % (NR / 16);
-                    let pf = next.wrapping_add(part * kc * 16);
-                    let kernel = pf_kernels[mr - 1];
-                    let bias = block_bias.map_or(std::ptr::null(), |b| b.as_ptr().add(j * NR));
-                    kernel(
-                        kc,
-                        ap,
-                        bp,
-                        bias,
-                        c.add(i * MR * ldc + j * NR),
-                        ldc,
-                        mr,
-                        nr,
-                        add,
-                        pf,
-                    );
-                }
-            }
+        let nr = NR.min(n - j * NR);
+        let bp = &b[(j * k + p0) * NR..][..kc * NR];
+        // The next step's B panel (weights come from L3: without this, each panel's first
+        // call waits for it, -20 % measured) is fetched into L2 while this one is in use,
+        // unless it is this one. It is `kc x NR / 16` lines; each call asks for a quarter,
+        // `kc` lines.
+        let next = (s + 1 < steps)
+            .then(|| step(s + 1))
+            .filter(|&(_, nj, nd)| (nj, nd) != (j, d))
+            .map(|(_, nj, nd)| (nj * k + nd * KC) * NR);
+        let pf_kernels = &kernels[next.is_some() as usize];
+        let next = b.as_ptr().wrapping_add(next.unwrap_or(0));
+        for i in i0..panels.min(i0 + MC_PANELS) {
+            let mr = MR.min(m - i * MR);
+            let ap = &a[(p0 * panels + i * kc) * MR..][..kc * MR];
+            let part = (i - i0) % (NR / 16);
+            let pf = next.wrapping_add(part * kc * 16);
+            let kernel = pf_kernels[mr - 1];
+            let bias = block_bias.map_or(std::ptr::null(), |b| b.as_ptr().add(j * NR));
+            kernel(
+                kc,
+                ap,
+                bp,
+                bias,
+                c.add(i * MR * ldc + j * NR),
+                ldc,
+                mr,
+                nr,
+                add,
+                pf,
+            );
         }
     }
 }
