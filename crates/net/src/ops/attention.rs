@@ -95,18 +95,9 @@ fn attention_blocked(qkv: &[f32], t: usize, d: usize, heads: usize, out: &mut [f
             let (max, s) = s.split_at_mut(NR);
             let (sum, rescale) = s.split_at_mut(NR);
             let mut head = &packed[h * head_len..][..head_len];
-            // Q^T as the packed right operand, `q[e NR + c] = scale q_(q0 + c), e`: query rows
-            // are read in order, their values spread NR apart (16 KB, in L1). The scale is
-            // applied to q before the product, as the reference does (with log2 e folded in).
-            for c in 0..NR {
-                let steps = q.chunks_exact_mut(NR);
-                if c < nq {
-                    let src = &qkv[at(0, h, q0 + c)..][..dh];
-                    steps.zip(src).for_each(|(step, &x)| step[c] = x * scale);
-                } else {
-                    steps.for_each(|step| step[c] = 0.0);
-                }
-            }
+            // The scale is applied to q before the product, as the reference does (with
+            // log2 e folded in).
+            query_panel(&qkv[at(0, h, q0)..][..nq * dh], dh, scale, q);
             max.fill(f32::NEG_INFINITY);
             sum.fill(0.0);
             acc.fill(0.0);
@@ -132,20 +123,126 @@ fn attention_blocked(qkv: &[f32], t: usize, d: usize, heads: usize, out: &mut [f
                 // O^T += V^T P^T: the probability tile is already a packed right operand.
                 gemm_packed(dh, NR, nk, vt, tile, acc, NR, true);
             }
-            for qi in 0..nq {
-                let inv = 1.0 / sum[qi];
-                // SAFETY: task (h, q0) writes columns [h dh, (h + 1) dh) of rows
-                // [q0, q0 + nq) of `out` (`t x d`, checked above), disjoint from every
-                // other task's; `out` outlives the parallel loop.
-                let dst = unsafe {
-                    std::slice::from_raw_parts_mut(dst.get().add((q0 + qi) * d + h * dh), dh)
-                };
-                for (e, o) in dst.iter_mut().enumerate() {
-                    *o = acc[e * NR + qi] * inv;
-                }
-            }
+            // SAFETY: task (h, q0) writes columns [h dh, (h + 1) dh) of rows [q0, q0 + nq)
+            // of `out` (`t x d`, checked above), disjoint from every other task's; `out`
+            // outlives the parallel loop.
+            unsafe { normalized_rows(acc, &sum[..nq], dh, dst.get().add(q0 * d + h * dh), d) };
         });
     });
+}
+
+/// Q^T of a query block as the packed right operand: `q[e NR + c] = scale x[c dh + e]` for
+/// the `x.len() / dh` queries of `x` (rows of `dh`), 0 in the columns after them.
+fn query_panel(x: &[f32], dh: usize, scale: f32, q: &mut [f32]) {
+    let nq = x.len() / dh;
+    assert!(nq <= NR && q.len() == dh * NR, "query panel sizes");
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx512f") {
+        // SAFETY: AVX-512F is present; the sizes are checked above.
+        return unsafe { query_panel_avx512(x, dh, scale, q) };
+    }
+    query_panel_portable(x, dh, scale, q)
+}
+
+/// [`query_panel`] in plain Rust.
+fn query_panel_portable(x: &[f32], dh: usize, scale: f32, q: &mut [f32]) {
+    let nq = x.len() / dh;
+    for c in 0..NR {
+        let steps = q.chunks_exact_mut(NR);
+        if c < nq {
+            let src = &x[c * dh..][..dh];
+            steps.zip(src).for_each(|(step, &v)| step[c] = v * scale);
+        } else {
+            steps.for_each(|step| step[c] = 0.0);
+        }
+    }
+}
+
+/// [`query_panel`] 16 columns at a time, each a gather of one value from 16 query rows
+/// (the scalar transpose's strided stores were half of the attention's own work outside
+/// the micro-kernels).
+///
+/// # Safety
+/// AVX-512F must be present; the sizes as checked by [`query_panel`].
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+unsafe fn query_panel_avx512(x: &[f32], dh: usize, scale: f32, q: &mut [f32]) {
+    use std::arch::x86_64::*;
+    let nq = x.len() / dh;
+    let rows = _mm512_mullo_epi32(
+        _mm512_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15),
+        _mm512_set1_epi32(dh as i32),
+    );
+    let scale = _mm512_set1_ps(scale);
+    for c0 in (0..NR).step_by(16) {
+        let valid = nq.saturating_sub(c0).min(16);
+        let mask = ((1u32 << valid) - 1) as __mmask16;
+        // Masked-off lanes are not read, so the base may lie past `x` (wrapping keeps
+        // forming it defined).
+        let base = x.as_ptr().wrapping_add(c0 * dh);
+        for e in 0..dh {
+            let v = _mm512_mask_i32gather_ps::<4>(
+                _mm512_setzero_ps(),
+                mask,
+                rows,
+                base.wrapping_add(e),
+            );
+            _mm512_storeu_ps(q.as_mut_ptr().add(e * NR + c0), _mm512_mul_ps(v, scale));
+        }
+    }
+}
+
+/// The finished output rows of a query block: `out[qi ld + e] = acc[e NR + qi] (1 / sum[qi])`
+/// for `qi < sum.len()`, `e < dh` (`acc` is O^T, `dh x NR`).
+///
+/// # Safety
+/// `out + qi ld + e` must be valid for writes for those `qi`, `e`, and not accessed by anyone
+/// else during the call.
+unsafe fn normalized_rows(acc: &[f32], sum: &[f32], dh: usize, out: *mut f32, ld: usize) {
+    assert!(sum.len() <= NR && acc.len() >= dh * NR, "output sizes");
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx512f") {
+        // SAFETY: AVX-512F is present; the rest is the caller's.
+        return normalized_rows_avx512(acc, sum, dh, out, ld);
+    }
+    normalized_rows_portable(acc, sum, dh, out, ld)
+}
+
+/// [`normalized_rows`] in plain Rust.
+///
+/// # Safety
+/// As [`normalized_rows`].
+unsafe fn normalized_rows_portable(acc: &[f32], sum: &[f32], dh: usize, out: *mut f32, ld: usize) {
+    for (qi, &s) in sum.iter().enumerate() {
+        let inv = 1.0 / s;
+        let dst = std::slice::from_raw_parts_mut(out.add(qi * ld), dh);
+        for (e, o) in dst.iter_mut().enumerate() {
+            *o = acc[e * NR + qi] * inv;
+        }
+    }
+}
+
+/// [`normalized_rows`] 16 values of a row at a time, gathered from 16 rows of O^T.
+///
+/// # Safety
+/// AVX-512F must be present; as [`normalized_rows`].
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+unsafe fn normalized_rows_avx512(acc: &[f32], sum: &[f32], dh: usize, out: *mut f32, ld: usize) {
+    use std::arch::x86_64::*;
+    let rows = _mm512_mullo_epi32(
+        _mm512_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15),
+        _mm512_set1_epi32(NR as i32),
+    );
+    for (qi, &s) in sum.iter().enumerate() {
+        let inv = _mm512_set1_ps(1.0 / s);
+        for e0 in (0..dh).step_by(16) {
+            let mask = ((1u32 << (dh - e0).min(16)) - 1) as __mmask16;
+            let src = acc.as_ptr().add(e0 * NR + qi);
+            let v = _mm512_mask_i32gather_ps::<4>(_mm512_setzero_ps(), mask, rows, src);
+            _mm512_mask_storeu_ps(out.add(qi * ld + e0), mask, _mm512_mul_ps(v, inv));
+        }
+    }
 }
 
 /// How far (base 2) a score may lie above its query's maximum over earlier key blocks and
@@ -521,6 +618,41 @@ mod tests {
         let mut low = max.clone();
         low[37] = score(14, 37) - LAZY_MAX - 0.5;
         assert!(!lazy_scores(&k, &q, dh, nk, &mut tile, &low, &mut sums));
+    }
+
+    #[test]
+    fn query_panels_and_output_rows_match_the_portable_transposes() {
+        if !std::arch::is_x86_feature_detected!("avx512f") {
+            eprintln!("skipped: no AVX-512F on this CPU");
+            return;
+        }
+        // A partial query block and a head width that is not a multiple of 16.
+        for (nq, dh) in [(37, 20), (NR, 64), (1, 3)] {
+            let x = random(nq * dh, 91);
+            let (mut want, mut got) = (vec![f32::NAN; dh * NR], vec![f32::NAN; dh * NR]);
+            query_panel_portable(&x, dh, 0.37, &mut want);
+            // SAFETY: AVX-512F is present; the sizes are those query_panel checks.
+            unsafe { query_panel_avx512(&x, dh, 0.37, &mut got) };
+            assert!(want
+                .iter()
+                .zip(&got)
+                .all(|(a, b)| a.to_bits() == b.to_bits()));
+            let (acc, sum) = (random(dh * NR, 92), random(nq, 93));
+            let ld = dh + 3;
+            let (mut want, mut got) = (vec![7.0f32; nq * ld], vec![7.0f32; nq * ld]);
+            // SAFETY: nq rows of ld >= dh values; AVX-512F is present.
+            unsafe {
+                normalized_rows_portable(&acc, &sum, dh, want.as_mut_ptr(), ld);
+                normalized_rows_avx512(&acc, &sum, dh, got.as_mut_ptr(), ld);
+            }
+            assert!(want
+                .iter()
+                .zip(&got)
+                .all(|(a, b)| a.to_bits() == b.to_bits()));
+            assert!(got
+                .chunks_exact(ld)
+                .all(|row| row[dh..].iter().all(|&v| v == 7.0)));
+        }
     }
 
     #[test]
