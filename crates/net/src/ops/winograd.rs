@@ -102,7 +102,12 @@ impl Winograd {
         let (v_len, m_len) = (packed_b_len(self.cin, nt), self.cout * nt);
         let (v_step, m_step) = (point_stride(v_len), point_stride(m_len));
         with_scratch(POINTS * v_step, POINTS * m_step, |v, m| {
-            self.input_transform(x, relu, ty0, ty1, row_tiles, v, v_step);
+            // The ReLU as a constant: tested once, not at every load of the inner loop.
+            if relu {
+                self.input_transform::<true>(x, ty0, ty1, row_tiles, v, v_step);
+            } else {
+                self.input_transform::<false>(x, ty0, ty1, row_tiles, v, v_step);
+            }
             let u_len = packed_a_len(self.cout, self.cin);
             for p in 0..POINTS {
                 let (u, v) = (&self.u[p * u_len..][..u_len], &v[p * v_step..][..v_len]);
@@ -122,16 +127,16 @@ impl Winograd {
     }
 
     /// `B^T d B` of every tile of the band and channel into the 16 packed right operands
-    /// (`v_step` apart): channel `c` is row `c`, tile `(ty, tx)` is column `(ty - ty0) row_tiles + tx`.
+    /// (`v_step` apart), of the input ReLU'd when `RELU`: channel `c` is row `c`, tile `(ty, tx)`
+    /// is column `(ty - ty0) row_tiles + tx`.
     #[allow(clippy::too_many_arguments)]
     #[target_feature(enable = "avx512f")]
     // Compiled on its own, like the output transform, so that how LLVM inlines them into
     // the band (and their speed) does not move with unrelated changes.
     #[inline(never)]
-    unsafe fn input_transform(
+    unsafe fn input_transform<const RELU: bool>(
         &self,
         x: &Planes,
-        relu: bool,
         ty0: usize,
         ty1: usize,
         row_tiles: usize,
@@ -177,7 +182,7 @@ impl Winograd {
                         // outside the plane (wrapping arithmetic keeps it defined).
                         _mm512_maskz_loadu_ps(mask as __mmask16, line.wrapping_offset(from))
                     };
-                    if relu {
+                    if RELU {
                         _mm512_max_ps(v, zero)
                     } else {
                         v
