@@ -577,15 +577,28 @@ mod tests {
         }
     }
 
-    #[test]
-    fn both_kernels_agree_on_partial_tiles() {
+    /// The portable kernel and, where the CPU has AVX-512, the full-height AVX-512 ones.
+    fn full_height_kernels() -> Vec<Kernel> {
         let mut kernels: Vec<Kernel> = vec![kernel_portable];
         #[cfg(target_arch = "x86_64")]
         if std::arch::is_x86_feature_detected!("avx512f") {
             kernels.push(kernel_avx512::<6, false>);
             kernels.push(kernel_avx512::<6, true>);
         }
-        for kern in kernels {
+        kernels
+    }
+
+    /// `a` (`m x k`) and `b` (`k x n`), both row-major, packed.
+    fn packed(m: usize, n: usize, k: usize, a: &[f32], b: &[f32]) -> (Vec<f32>, Vec<f32>) {
+        let (mut pa, mut pb) = (vec![0.0; packed_a_len(m, k)], vec![0.0; packed_b_len(k, n)]);
+        pack_a(MatRef::rows(a, k), m, k, &mut pa);
+        pack_b(MatRef::rows(b, n), k, n, &mut pb);
+        (pa, pb)
+    }
+
+    #[test]
+    fn both_kernels_agree_on_partial_tiles() {
+        for kern in full_height_kernels() {
             for &(m, n, k) in &[(6, 64, 9), (5, 17, 4), (1, 63, 2), (3, 33, 1)] {
                 let a = random(m * k, 3);
                 let b = random(k * n, 4);
@@ -622,19 +635,10 @@ mod tests {
 
     #[test]
     fn kernels_add_the_bias_as_if_it_were_filled_first() {
-        let mut kernels: Vec<Kernel> = vec![kernel_portable];
-        #[cfg(target_arch = "x86_64")]
-        if std::arch::is_x86_feature_detected!("avx512f") {
-            kernels.push(kernel_avx512::<6, false>);
-            kernels.push(kernel_avx512::<6, true>);
-        }
-        for kern in kernels {
+        for kern in full_height_kernels() {
             for &(m, n, k) in &[(6, 64, 9), (4, 17, 4), (1, 63, 2)] {
                 let (a, b, bias) = (random(m * k, 71), random(k * n, 72), random(n, 73));
-                let (mut pa, mut pb) =
-                    (vec![0.0; packed_a_len(m, k)], vec![0.0; packed_b_len(k, n)]);
-                pack_a(MatRef::rows(&a, k), m, k, &mut pa);
-                pack_b(MatRef::rows(&b, n), k, n, &mut pb);
+                let (pa, pb) = packed(m, n, k, &a, &b);
                 let c0 = random(m * n, 74);
                 let tile = |bias: *const f32, add: bool| {
                     let mut c = c0.clone();
@@ -663,9 +667,7 @@ mod tests {
         // Several depth blocks (the bias belongs to the first only), partial tiles, k = 0.
         for &(m, n, k) in &[(13, 70, 2 * KC + 5), (7, 5, 1), (6, 64, 0)] {
             let (a, b, bias) = (random(m * k, 81), random(k * n, 82), random(n, 83));
-            let (mut pa, mut pb) = (vec![0.0; packed_a_len(m, k)], vec![0.0; packed_b_len(k, n)]);
-            pack_a(MatRef::rows(&a, k), m, k, &mut pa);
-            pack_b(MatRef::rows(&b, n), k, n, &mut pb);
+            let (pa, pb) = packed(m, n, k, &a, &b);
             let c0 = random(m * n, 84);
             for accumulate in [false, true] {
                 let mut got = c0.clone();
