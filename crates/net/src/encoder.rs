@@ -52,19 +52,21 @@ fn layer_norm(vb: &mut Scope, name: &str, d: usize) -> Result<LayerNorm> {
     })
 }
 
-fn linear(vb: &mut Scope, name: &str, out: usize, inp: usize) -> Result<Linear> {
+/// `name.weight` (`[out, inp]`) and `name.bias` (`[out]`).
+fn weight_and_bias(vb: &mut Scope, name: &str, [out, inp]: [usize; 2]) -> Result<[Vec<f32>; 2]> {
     let mut vb = vb.pp(name);
-    let weight = vb.get("weight", &[out, inp])?;
-    Ok(Linear::new(&weight, vb.get("bias", &[out])?))
+    Ok([vb.get("weight", &[out, inp])?, vb.get("bias", &[out])?])
+}
+
+fn linear(vb: &mut Scope, name: &str, out: usize, inp: usize) -> Result<Linear> {
+    let [weight, bias] = weight_and_bias(vb, name, [out, inp])?;
+    Ok(Linear::new(&weight, bias))
 }
 
 /// A linear layer followed by LayerScale `gamma` (`name`, `[out]`), folded together.
 fn scaled_linear(vb: &mut Scope, name: &str, gamma: &str, dims: [usize; 2]) -> Result<Linear> {
-    let [out, inp] = dims;
-    let gamma = vb.get(gamma, &[out])?;
-    let mut vb = vb.pp(name);
-    let weight = vb.get("weight", &[out, inp])?;
-    let bias = vb.get("bias", &[out])?;
+    let gamma = vb.get(gamma, &[dims[0]])?;
+    let [weight, bias] = weight_and_bias(vb, name, dims)?;
     Ok(Linear::with_layer_scale(&weight, &bias, &gamma))
 }
 

@@ -169,10 +169,7 @@ fn query_panel_portable(x: &[f32], dh: usize, scale: f32, q: &mut [f32]) {
 unsafe fn query_panel_avx512(x: &[f32], dh: usize, scale: f32, q: &mut [f32]) {
     use std::arch::x86_64::*;
     let nq = x.len() / dh;
-    let rows = _mm512_mullo_epi32(
-        _mm512_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15),
-        _mm512_set1_epi32(dh as i32),
-    );
+    let rows = lane_offsets(dh);
     let scale = _mm512_set1_ps(scale);
     for c0 in (0..NR).step_by(16) {
         let valid = nq.saturating_sub(c0).min(16);
@@ -190,6 +187,16 @@ unsafe fn query_panel_avx512(x: &[f32], dh: usize, scale: f32, q: &mut [f32]) {
             _mm512_storeu_ps(q.as_mut_ptr().add(e * NR + c0), _mm512_mul_ps(v, scale));
         }
     }
+}
+
+/// Gather offsets `lane * stride` (in floats) for the 16 lanes: one value from each of 16
+/// rows `stride` apart.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+fn lane_offsets(stride: usize) -> std::arch::x86_64::__m512i {
+    use std::arch::x86_64::*;
+    let lanes = _mm512_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15);
+    _mm512_mullo_epi32(lanes, _mm512_set1_epi32(stride as i32))
 }
 
 /// The finished output rows of a query block: `out[qi ld + e] = acc[e NR + qi] (1 / sum[qi])`
@@ -230,10 +237,7 @@ unsafe fn normalized_rows_portable(acc: &[f32], sum: &[f32], dh: usize, out: *mu
 #[target_feature(enable = "avx512f")]
 unsafe fn normalized_rows_avx512(acc: &[f32], sum: &[f32], dh: usize, out: *mut f32, ld: usize) {
     use std::arch::x86_64::*;
-    let rows = _mm512_mullo_epi32(
-        _mm512_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15),
-        _mm512_set1_epi32(NR as i32),
-    );
+    let rows = lane_offsets(NR);
     for (qi, &s) in sum.iter().enumerate() {
         let inv = _mm512_set1_ps(1.0 / s);
         for e0 in (0..dh).step_by(16) {
