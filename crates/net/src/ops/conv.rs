@@ -9,7 +9,7 @@ use super::gemm::{
 };
 use super::scratch::with_scratch;
 #[cfg(target_arch = "x86_64")]
-use super::winograd::Winograd;
+use super::winograd::{BandOut, Winograd, TILE};
 use super::{Buf, Epilogue, Linear, Planes, SharedOut};
 
 /// Output pixels per parallel band at most (a multiple of the micro-tile width).
@@ -79,7 +79,7 @@ impl PackedWeight {
 }
 
 /// How a [`Conv2d`] computes: a GEMM over im2col (or over the input itself for 1x1), or
-/// Winograd F(2x2, 3x3) for 3x3 stride 1 padding 1 where the CPU has AVX-512.
+/// Winograd F(4x4, 3x3) for 3x3 stride 1 padding 1 where the CPU has AVX-512.
 enum Method {
     Gemm(PackedWeight),
     #[cfg(target_arch = "x86_64")]
@@ -153,14 +153,18 @@ impl Conv2d {
             #[cfg(target_arch = "x86_64")]
             Method::Winograd(wg) => {
                 let dst = SharedOut(out.as_mut_ptr());
-                return winograd_bands(wg, x, |ty0, ty1| {
+                let tiles = wg.band_tiles().max(NR) / NR * NR;
+                return winograd_bands(x, tiles, NR, |first, len| {
+                    let out = BandOut {
+                        ptr: dst.get(),
+                        row0: 0,
+                        plane: oh * ow,
+                        accumulate,
+                    };
                     // SAFETY: AVX-512F was detected when `wg` was built; the band writes
-                    // rows [2 ty0, 2 ty1) of each output plane, inside `out` (size checked
-                    // above) and disjoint from every other band's.
-                    unsafe {
-                        let at = dst.get().add(2 * ty0 * ow);
-                        wg.band(x, relu_input, ty0, ty1, bias, at, oh * ow, accumulate)
-                    }
+                    // the pixels of its tiles in each output plane, inside `out` (size
+                    // checked above) and disjoint from every other band's.
+                    unsafe { wg.band(x, relu_input, first, len, bias, &out) }
                 });
             }
         };
@@ -191,25 +195,24 @@ impl Conv2d {
             #[cfg(target_arch = "x86_64")]
             Method::Winograd(wg) => {
                 let bias = self.bias.as_deref();
-                return winograd_bands(wg, x, |ty0, ty1| {
-                    let rows = (2 * ty1).min(oh) - 2 * ty0;
+                // Bands of whole tile rows: each band's pixels are one run.
+                let row_tiles = ow.div_ceil(TILE);
+                let tiles = (wg.band_tiles() / row_tiles).max(1) * row_tiles;
+                return winograd_bands(x, tiles, row_tiles, |first, len| {
+                    let row0 = first / row_tiles * TILE;
+                    let rows = ((first + len) / row_tiles * TILE).min(oh) - row0;
                     // The band's tile; `with_scratch` is taken by the band itself.
                     let mut tile = Buf::overwritten(self.cout * rows * ow);
-                    // SAFETY: AVX-512F was detected when `wg` was built; the band writes
-                    // `cout` rows of `rows * ow` values, exactly `tile`.
-                    unsafe {
-                        wg.band(
-                            x,
-                            false,
-                            ty0,
-                            ty1,
-                            bias,
-                            tile.as_mut_ptr(),
-                            rows * ow,
-                            false,
-                        )
+                    let out = BandOut {
+                        ptr: tile.as_mut_ptr(),
+                        row0,
+                        plane: rows * ow,
+                        accumulate: false,
                     };
-                    finish(2 * ty0 * ow, rows * ow, &tile);
+                    // SAFETY: AVX-512F was detected when `wg` was built; the band writes
+                    // `cout` planes of its `rows * ow` pixels, exactly `tile`.
+                    unsafe { wg.band(x, false, first, len, bias, &out) };
+                    finish(row0 * ow, rows * ow, &tile);
                 });
             }
         };
@@ -300,18 +303,19 @@ impl Conv2d {
     }
 }
 
-/// Runs `band(ty0, ty1)` over the tile-row bands of a Winograd convolution of `x`, in parallel.
+/// Runs `band(first, len)` in parallel over the tiles of a Winograd convolution of `x` (in
+/// row-major order), in bands of at most `tiles` tiles, a multiple of `unit`; smaller bands
+/// on small maps, so that every thread gets at least two.
 #[cfg(target_arch = "x86_64")]
-fn winograd_bands(wg: &Winograd, x: &Planes, band: impl Fn(usize, usize) + Sync) {
-    let tile_rows = x.h.div_ceil(2);
-    let (rows, _) = wg.band_geometry(x.w);
-    // Small maps: at least two bands per thread.
-    let rows = rows
-        .min(tile_rows.div_ceil(2 * rayon::current_num_threads()))
-        .max(1);
-    (0..tile_rows.div_ceil(rows))
+fn winograd_bands(x: &Planes, tiles: usize, unit: usize, band: impl Fn(usize, usize) + Sync) {
+    let total = x.h.div_ceil(TILE) * x.w.div_ceil(TILE);
+    let share = total
+        .div_ceil(2 * rayon::current_num_threads())
+        .next_multiple_of(unit);
+    let len = tiles.min(share).max(unit);
+    (0..total.div_ceil(len))
         .into_par_iter()
-        .for_each(|b| band(b * rows, (b * rows + rows).min(tile_rows)));
+        .for_each(|b| band(b * len, len.min(total - b * len)));
 }
 
 /// `dst[t] = line[x0 + t s]` (ReLU'd when `relu`), 0 where that index is outside `line`:
@@ -521,13 +525,18 @@ mod tests {
                 pad,
             };
             let x = Planes::new(cin, h, w, random(cin * h * w, 60 + n as u64));
+            let tol = if matches!(conv.method, Method::Gemm(_)) {
+                1e-5
+            } else {
+                WINOGRAD_TOL
+            };
             for relu in [false, true] {
                 let got = conv.forward(&x, relu);
                 assert_eq!((got.h, got.w), conv.out_size(h, w));
                 assert_close(
                     &got.data,
                     &spec.conv(&x, relu),
-                    1e-5,
+                    tol,
                     &format!("conv case {n} relu {relu}"),
                 );
             }
@@ -535,14 +544,17 @@ mod tests {
             let expected: Vec<f32> = spec.conv(&x, false).iter().map(|v| v + 1.5).collect();
             let mut acc = vec![1.5; expected.len()];
             conv.forward_into(&x, false, &mut acc, true);
-            assert_close(&acc, &expected, 1e-5, "conv accumulate");
+            assert_close(&acc, &expected, tol, "conv accumulate");
         }
     }
 
+    /// Winograd F(4x4, 3x3) rounds differently from a direct sum: its transforms add 6x6
+    /// terms with coefficients up to 8 first (errors up to 1.2e-5 seen on these inputs).
+    const WINOGRAD_TOL: f32 = 3e-5;
+
     #[test]
     fn winograd_and_gemm_paths_agree_on_odd_maps() {
-        // Winograd rounds differently (its transforms add up to 4x4 terms first), so the
-        // tolerance is the naive test's. (cin, cout, h, w): single pixels, odd sides (partial tiles), rows spanning several
+        // (cin, cout, h, w): single pixels, odd sides (partial tiles), rows spanning several
         // vectors of tiles, several bands, output channels that are not whole panels.
         for (n, &(cin, cout, h, w)) in [
             (1, 1, 1, 1),
@@ -565,7 +577,7 @@ mod tests {
                 assert_close(
                     &fast.forward(&x, relu).data,
                     &gemm.forward(&x, relu).data,
-                    1e-5,
+                    WINOGRAD_TOL,
                     &what,
                 );
             }
@@ -573,7 +585,7 @@ mod tests {
             let mut want = acc.clone();
             fast.forward_into(&x, true, &mut acc, true);
             gemm.forward_into(&x, true, &mut want, true);
-            assert_close(&acc, &want, 1e-5, "winograd accumulate");
+            assert_close(&acc, &want, WINOGRAD_TOL, "winograd accumulate");
             let tiled = std::sync::Mutex::new(vec![f32::NAN; cout * h * w]);
             fast.forward_tiles(&x, |c0, cols, tile| {
                 let mut out = tiled.lock().unwrap();
@@ -585,9 +597,25 @@ mod tests {
             assert_close(
                 &tiled.into_inner().unwrap(),
                 &want.data,
-                1e-5,
+                WINOGRAD_TOL,
                 "winograd tiles",
             );
+            // The whole map as one band: rows of tiles that start anywhere in a weight panel,
+            // so vectors of tiles cross from one panel into the next.
+            #[cfg(target_arch = "x86_64")]
+            if let Method::Winograd(wg) = &fast.method {
+                let mut one = vec![f32::NAN; cout * h * w];
+                let out = BandOut {
+                    ptr: one.as_mut_ptr(),
+                    row0: 0,
+                    plane: h * w,
+                    accumulate: false,
+                };
+                let tiles = h.div_ceil(TILE) * w.div_ceil(TILE);
+                // SAFETY: AVX-512F was detected when `wg` was built; `one` holds the map.
+                unsafe { wg.band(&x, false, 0, tiles, fast.bias.as_deref(), &out) };
+                assert_close(&one, &want.data, WINOGRAD_TOL, "winograd single band");
+            }
         }
     }
 

@@ -1,8 +1,13 @@
-//! 3x3 convolutions with stride 1 and padding 1 by Winograd F(2x2, 3x3) (Lavin and Gray,
-//! 2016): each 2x2 output tile takes 16 products of transformed 4x4 input and weight tiles
-//! instead of 36, computed as 16 GEMMs (one per transform point) over all tiles of a band
-//! of tile rows. The DPT decoder's 3x3 convolutions are most of its work, and im2col cost
-//! them a 9x copy of their input besides.
+//! 3x3 convolutions with stride 1 and padding 1 by Winograd F(4x4, 3x3) (Lavin and Gray,
+//! 2016) on the points 0, 1, -1, 1/2, -2 and infinity: each 4x4 output tile takes 36 products of
+//! transformed 6x6 input and weight tiles instead of 144, computed as 36 GEMMs (one per
+//! transform point) over the tiles of a band. The DPT decoder's 3x3 convolutions are most
+//! of its work; F(2x2, 3x3) took 16 products per 4 outputs where this takes 36 per 16
+//! (1 thread: a 64-channel 148x196 map 9.4 -> 6.0 ms, 64 to 32 channels at 296x392
+//! 23.6 -> 15.9 ms), at about six times its rounding error. Of
+//! the point sets with small coefficients, this one rounds least (Barabasz et al., 2020;
+//! measured in f32: max error 1.0e-5 on 8 channels of values in [-1, 1], against 2.8e-5
+//! for 0, +-1, +-2 and 1.9e-6 for F(2x2, 3x3)).
 //!
 //! The transforms run 16 horizontally adjacent tiles per AVX-512 vector, so this path
 //! exists only on CPUs with AVX-512F; [`super::conv::Conv2d`] keeps im2col elsewhere.
@@ -13,8 +18,10 @@ use super::gemm::{gemm_packed, pack_a, packed_a_len, packed_b_len, MatRef, NR};
 use super::scratch::with_scratch;
 use super::Planes;
 
-/// Transform points of a 4x4 tile.
-const POINTS: usize = 16;
+/// Transform points of a 6x6 tile.
+const POINTS: usize = 36;
+/// Output rows and columns of a tile.
+pub(crate) const TILE: usize = 4;
 /// Tiles per vector.
 const LANES: usize = 16;
 /// Floats of transformed inputs and products per band (1 MB): with the band's input rows
@@ -22,12 +29,51 @@ const LANES: usize = 16;
 /// 15-20 % slower).
 const BAND_FLOATS: usize = 256 * 1024;
 
+/// `B^T` of F(4x4, 3x3): the input transform `B^T d B`.
+#[cfg(test)]
+const BT: [[f64; 6]; 6] = [
+    [1.0, -1.5, -2.0, 1.5, 1.0, 0.0],
+    [0.0, -1.0, 0.5, 2.5, 1.0, 0.0],
+    [0.0, 1.0, -2.5, 0.5, 1.0, 0.0],
+    [0.0, -2.0, -1.0, 2.0, 1.0, 0.0],
+    [0.0, 0.5, -1.0, -0.5, 1.0, 0.0],
+    [0.0, 1.0, -1.5, -2.0, 1.5, 1.0],
+];
+
+/// `G` of F(4x4, 3x3): the weight transform `G g G^T`.
+const G: [[f64; 3]; 6] = [
+    [1.0, 0.0, 0.0],
+    [1.0 / 3.0, 1.0 / 3.0, 1.0 / 3.0],
+    [-1.0 / 3.0, 1.0 / 3.0, -1.0 / 3.0],
+    [-16.0 / 15.0, -8.0 / 15.0, -4.0 / 15.0],
+    [1.0 / 15.0, -2.0 / 15.0, 4.0 / 15.0],
+    [0.0, 0.0, 1.0],
+];
+
+/// `A^T` of F(4x4, 3x3): the output transform `A^T m A`.
+#[cfg(test)]
+const AT: [[f64; 6]; 4] = [
+    [1.0, 1.0, 1.0, 1.0, 1.0, 0.0],
+    [0.0, 1.0, -1.0, 0.5, -2.0, 0.0],
+    [0.0, 1.0, 1.0, 0.25, 4.0, 0.0],
+    [0.0, 1.0, -1.0, 0.125, -8.0, 1.0],
+];
+
 /// The weight of a 3x3 convolution, transformed (`G g G^T`) and packed once at load as the
-/// left operands of the 16 GEMMs.
+/// left operands of the 36 GEMMs.
 pub(crate) struct Winograd {
     u: Vec<f32>,
     cin: usize,
     cout: usize,
+}
+
+/// Where a band's output goes: pixel `(y, x)` of channel `o` at `ptr + o plane + (y - row0) w
+/// + x`, added to what is there when `accumulate`.
+pub(crate) struct BandOut {
+    pub ptr: *mut f32,
+    pub row0: usize,
+    pub plane: usize,
+    pub accumulate: bool,
 }
 
 impl Winograd {
@@ -39,23 +85,17 @@ impl Winograd {
     /// Transforms the checkpoint weight `[cout, cin, 3, 3]` (in f64, rounded once).
     pub fn new(weight: &[f32], cin: usize, cout: usize) -> Winograd {
         assert_eq!(weight.len(), cout * cin * 9, "3x3 weight size");
-        const G: [[f64; 3]; 4] = [
-            [1.0, 0.0, 0.0],
-            [0.5, 0.5, 0.5],
-            [0.5, -0.5, 0.5],
-            [0.0, 0.0, 1.0],
-        ];
         let mut points = vec![0.0f32; POINTS * cout * cin];
         for (oc, g) in weight.chunks_exact(9).enumerate() {
-            for a in 0..4 {
-                for b in 0..4 {
+            for a in 0..6 {
+                for b in 0..6 {
                     let mut s = 0.0f64;
                     for i in 0..3 {
                         for j in 0..3 {
                             s += G[a][i] * g[i * 3 + j] as f64 * G[b][j];
                         }
                     }
-                    points[(a * 4 + b) * cout * cin + oc] = s as f32;
+                    points[(a * 6 + b) * cout * cin + oc] = s as f32;
                 }
             }
         }
@@ -67,69 +107,61 @@ impl Winograd {
         Winograd { u, cin, cout }
     }
 
-    /// Tile rows per band for an input of width `w`, and the tiles per row (rounded up to
-    /// whole vectors; the extra tiles read zeros and are not stored).
-    pub fn band_geometry(&self, w: usize) -> (usize, usize) {
-        let row_tiles = w.div_ceil(2).div_ceil(LANES) * LANES;
-        let tiles = BAND_FLOATS / (POINTS * (self.cin + self.cout));
-        ((tiles / row_tiles).max(1), row_tiles)
+    /// Tiles per band whose transformed inputs and products fit in [`BAND_FLOATS`].
+    pub fn band_tiles(&self) -> usize {
+        (BAND_FLOATS / (POINTS * (self.cin + self.cout))).max(1)
     }
 
-    /// Output rows `2 ty0 .. min(2 ty1, h)` of the convolution of `x` (ReLU'd on the fly
-    /// when `relu`), plus `bias`, written to (or with `accumulate`, added to) `dst`: row
-    /// `2 ty0 + r`, column `c` of channel `o` at `dst + o cs + r w + c`.
+    /// Tiles `first .. first + len` of the convolution of `x` (tiles in row-major order,
+    /// `w.div_ceil(4)` per row; ReLU'd on the fly when `relu`), plus `bias`, into `out`.
     ///
     /// # Safety
-    /// AVX-512F must be present ([`Winograd::available`]); every such address must be valid
-    /// for reads and writes and not accessed by anyone else during the call.
-    #[allow(clippy::too_many_arguments)]
+    /// AVX-512F must be present ([`Winograd::available`]); every output address of the
+    /// band's pixels must be valid for reads and writes and not accessed by anyone else
+    /// during the call.
     #[target_feature(enable = "avx512f")]
     pub unsafe fn band(
         &self,
         x: &Planes,
         relu: bool,
-        ty0: usize,
-        ty1: usize,
+        first: usize,
+        len: usize,
         bias: Option<&[f32]>,
-        dst: *mut f32,
-        cs: usize,
-        accumulate: bool,
+        out: &BandOut,
     ) {
         assert_eq!(x.c, self.cin, "conv input channels");
-        assert!(ty0 < ty1 && 2 * ty0 < x.h, "band inside the output");
-        let (_, row_tiles) = self.band_geometry(x.w);
-        let nt = (ty1 - ty0) * row_tiles;
-        let (v_len, m_len) = (packed_b_len(self.cin, nt), self.cout * nt);
+        let row_tiles = x.w.div_ceil(TILE);
+        assert!(
+            len > 0 && first + len <= x.h.div_ceil(TILE) * row_tiles,
+            "band inside the map"
+        );
+        let band = Tiles {
+            first,
+            len,
+            row_tiles,
+        };
+        let (v_len, m_len) = (packed_b_len(self.cin, len), self.cout * len);
         let (v_step, m_step) = (point_stride(v_len), point_stride(m_len));
         with_scratch(POINTS * v_step, POINTS * m_step, |v, m| {
             // The ReLU as a constant: tested once, not at every load of the inner loop.
             if relu {
-                self.input_transform::<true>(x, ty0, ty1, row_tiles, v, v_step);
+                self.input_transform::<true>(x, &band, v, v_step);
             } else {
-                self.input_transform::<false>(x, ty0, ty1, row_tiles, v, v_step);
+                self.input_transform::<false>(x, &band, v, v_step);
             }
             let u_len = packed_a_len(self.cout, self.cin);
             for p in 0..POINTS {
                 let (u, v) = (&self.u[p * u_len..][..u_len], &v[p * v_step..][..v_len]);
-                gemm_packed(
-                    self.cout,
-                    nt,
-                    self.cin,
-                    u,
-                    v,
-                    &mut m[p * m_step..][..m_len],
-                    nt,
-                    false,
-                );
+                let m = &mut m[p * m_step..][..m_len];
+                gemm_packed(self.cout, len, self.cin, u, v, m, len, false);
             }
-            self.output_transform(x, ty0, ty1, row_tiles, m, m_step, bias, dst, cs, accumulate);
+            self.output_transform(x, &band, m, m_step, bias, out);
         });
     }
 
-    /// `B^T d B` of every tile of the band and channel into the 16 packed right operands
-    /// (`v_step` apart), of the input ReLU'd when `RELU`: channel `c` is row `c`, tile `(ty, tx)`
-    /// is column `(ty - ty0) row_tiles + tx`.
-    #[allow(clippy::too_many_arguments)]
+    /// `B^T d B` of every tile of the band and channel into the 36 packed right operands
+    /// (`v_step` apart), of the input ReLU'd when `RELU`: channel `c` is row `c`, tile `n` of
+    /// the band column `n`.
     #[target_feature(enable = "avx512f")]
     // Compiled on its own, like the output transform, so that how LLVM inlines them into
     // the band (and their speed) does not move with unrelated changes.
@@ -137,154 +169,128 @@ impl Winograd {
     unsafe fn input_transform<const RELU: bool>(
         &self,
         x: &Planes,
-        ty0: usize,
-        ty1: usize,
-        row_tiles: usize,
+        band: &Tiles,
         v: &mut [f32],
         v_step: usize,
     ) {
         let (h, w) = (x.h as isize, x.w as isize);
-        let even = _mm512_setr_epi32(0, 2, 4, 6, 8, 10, 12, 14, 16, 18, 20, 22, 24, 26, 28, 30);
-        let odd = _mm512_setr_epi32(1, 3, 5, 7, 9, 11, 13, 15, 17, 19, 21, 23, 25, 27, 29, 31);
+        let cin = self.cin;
         let zero = _mm512_setzero_ps();
         // The band's input rows of a plane are one contiguous run; the next channel's run is
         // fetched into L2 while this channel is transformed, a share per vector of tiles. A
         // band reads only a few rows of each of many planes that come from memory, runs too
         // short for the hardware prefetcher.
-        let (first_row, end_row) = ((2 * ty0).saturating_sub(1), (2 * ty1 + 1).min(x.h));
+        let (ty_first, ty_last) = band.rows();
+        let first_row = (TILE * ty_first).saturating_sub(1);
+        let end_row = (TILE * ty_last + TILE + 2).min(x.h);
         let run_lines = ((end_row - first_row) * x.w).div_ceil(LANES);
-        let lines_per_vector = run_lines.div_ceil(row_tiles / LANES);
-        for c in 0..self.cin {
+        let vectors: usize = (ty_first..=ty_last)
+            .map(|ty| band.columns(ty).len().div_ceil(LANES))
+            .sum();
+        let lines_per_vector = run_lines.div_ceil(vectors);
+        for c in 0..cin {
             let plane = x.data.as_ptr().add(c * x.h * x.w);
             let next_run = plane.wrapping_add((x.h + first_row) * x.w);
-            for tx0 in (0..row_tiles).step_by(LANES) {
-                if c + 1 < self.cin {
-                    let first = tx0 / LANES * lines_per_vector;
-                    for line in first..(first + lines_per_vector).min(run_lines) {
-                        // Prefetches never fault; the address is inside the next plane.
-                        _mm_prefetch::<_MM_HINT_T1>(
-                            next_run.wrapping_add(line * LANES) as *const i8
-                        );
-                    }
-                }
-                // The 16 tiles read columns `base .. base + 34`; inside the row, no masks.
-                let base = 2 * tx0 as isize - 1;
-                let inside = base >= 0 && base + 34 <= w;
-                // 16 input columns from `from`, zero outside the row.
-                let load = |line: *const f32, from: isize| {
-                    let v = if inside {
-                        _mm512_loadu_ps(line.offset(from))
-                    } else {
-                        let lo = (-from).clamp(0, 16);
-                        let hi = (w - from).clamp(0, 16);
-                        let mask = ((1u32 << hi) - 1) & !((1u32 << lo) - 1);
-                        // Masked-off lanes are never accessed, so the address may lie
-                        // outside the plane (wrapping arithmetic keeps it defined).
-                        _mm512_maskz_loadu_ps(mask as __mmask16, line.wrapping_offset(from))
-                    };
-                    if RELU {
-                        _mm512_max_ps(v, zero)
-                    } else {
-                        v
-                    }
-                };
-                // Input row `r` as the tiles' columns 0..4: d[i][j] of a tile is row
-                // 2 ty - 1 + i, column 2 tx - 1 + j.
-                let row = |r: isize| {
-                    if r < 0 || r >= h {
-                        return [zero; 4];
-                    }
-                    let line = plane.wrapping_offset(r * w);
-                    let (a, b) = (load(line, base), load(line, base + 16));
-                    let (a2, b2) = (load(line, base + 2), load(line, base + 18));
-                    [
-                        _mm512_permutex2var_ps(a, even, b),
-                        _mm512_permutex2var_ps(a, odd, b),
-                        _mm512_permutex2var_ps(a2, even, b2),
-                        _mm512_permutex2var_ps(a2, odd, b2),
-                    ]
-                };
-                // Tile rows overlap by two input rows: each row is loaded once per column
-                // of tiles, not twice.
-                let top = 2 * ty0 as isize - 1;
-                let mut d = [row(top), row(top + 1), [zero; 4], [zero; 4]];
-                for ty in ty0..ty1 {
-                    let r = 2 * ty as isize + 1;
-                    (d[2], d[3]) = (row(r), row(r + 1));
-                    let t = transform_rows(&d);
-                    let n = (ty - ty0) * row_tiles + tx0;
-                    let at = (n / NR) * self.cin * NR + c * NR + n % NR;
-                    for (i, ti) in t.iter().enumerate() {
-                        let col = transform_row(ti);
-                        for (j, value) in col.iter().enumerate() {
-                            let p = i * 4 + j;
-                            _mm512_storeu_ps(v.as_mut_ptr().add(p * v_step + at), *value);
+            let mut vector = 0;
+            for ty in ty_first..=ty_last {
+                let columns = band.columns(ty);
+                for tx0 in columns.clone().step_by(LANES) {
+                    if c + 1 < cin {
+                        let first = vector * lines_per_vector;
+                        for line in first..(first + lines_per_vector).min(run_lines) {
+                            // Prefetches never fault; the address is inside the next plane.
+                            _mm_prefetch::<_MM_HINT_T1>(
+                                next_run.wrapping_add(line * LANES) as *const i8
+                            );
                         }
                     }
-                    (d[0], d[1]) = (d[2], d[3]);
+                    vector += 1;
+                    // d[i][j] of tile (ty, tx) is row 4 ty - 1 + i, column 4 tx - 1 + j.
+                    let base = (TILE * tx0) as isize - 1;
+                    let mut rows = [[zero; 6]; 6];
+                    for (i, row) in rows.iter_mut().enumerate() {
+                        let r = (TILE * ty) as isize - 1 + i as isize;
+                        if (0..h).contains(&r) {
+                            let line = plane.offset(r * w);
+                            *row = transform6(phases::<RELU>(line, base, w));
+                        }
+                    }
+                    let n = band.column(ty, tx0);
+                    let valid = (columns.end - tx0).min(LANES);
+                    for k in 0..6 {
+                        for (a, value) in transform6(col(&rows, k)).iter().enumerate() {
+                            let point = v.as_mut_ptr().add((a * 6 + k) * v_step);
+                            store_packed(point, cin, c, n, valid, *value);
+                        }
+                    }
+                }
+            }
+        }
+        // Columns past the band in its last weight panel are read by the GEMM (and not
+        // stored): zeros, not whatever the scratch held (a subnormal costs an assist).
+        let (tail, pad) = (band.len % NR, NR - band.len % NR);
+        if tail != 0 {
+            let last = (band.len / NR) * cin * NR;
+            for p in 0..POINTS {
+                for c in 0..cin {
+                    v[p * v_step + last + c * NR + tail..][..pad].fill(0.0);
                 }
             }
         }
     }
 
-    /// `A^T m A` of every tile and output channel (the 16 products `m_step` apart), plus the
-    /// bias, into `dst`.
-    #[allow(clippy::too_many_arguments)]
+    /// `A^T m A` of every tile and output channel (the 36 products `m_step` apart), plus the
+    /// bias, into the output.
     #[target_feature(enable = "avx512f")]
     #[inline(never)]
     unsafe fn output_transform(
         &self,
         x: &Planes,
-        ty0: usize,
-        ty1: usize,
-        row_tiles: usize,
+        band: &Tiles,
         m: &[f32],
         m_step: usize,
         bias: Option<&[f32]>,
-        dst: *mut f32,
-        cs: usize,
-        accumulate: bool,
+        out: &BandOut,
     ) {
         let (h, w) = (x.h, x.w);
-        let nt = (ty1 - ty0) * row_tiles;
-        let lo_idx = _mm512_setr_epi32(0, 16, 1, 17, 2, 18, 3, 19, 4, 20, 5, 21, 6, 22, 7, 23);
-        let hi_idx =
-            _mm512_setr_epi32(8, 24, 9, 25, 10, 26, 11, 27, 12, 28, 13, 29, 14, 30, 15, 31);
+        let (ty_first, ty_last) = band.rows();
         for o in 0..self.cout {
             let b = _mm512_set1_ps(bias.map_or(0.0, |b| b[o]));
-            for ty in ty0..ty1 {
-                for tx0 in (0..row_tiles).step_by(LANES) {
-                    let n = (ty - ty0) * row_tiles + tx0;
-                    let mut q = [[_mm512_setzero_ps(); 4]; 4];
+            for ty in ty_first..=ty_last {
+                let columns = band.columns(ty);
+                for tx0 in columns.clone().step_by(LANES) {
+                    let n = band.column(ty, tx0);
+                    let valid = (columns.end - tx0).min(LANES);
+                    let mask = lanes_below(valid);
+                    let at = m.as_ptr().add(o * band.len + n);
+                    let mut q = [[_mm512_setzero_ps(); 6]; 6];
                     for (p, v) in q.iter_mut().flatten().enumerate() {
-                        *v = _mm512_loadu_ps(m.as_ptr().add(p * m_step + o * nt + n));
+                        *v = _mm512_maskz_loadu_ps(mask, at.add(p * m_step));
                     }
-                    // Rows of A^T: [1 1 1 0], [0 1 -1 -1].
-                    let (mut t0, mut t1) = ([_mm512_setzero_ps(); 4], [_mm512_setzero_ps(); 4]);
-                    for j in 0..4 {
-                        t0[j] = _mm512_add_ps(_mm512_add_ps(q[0][j], q[1][j]), q[2][j]);
-                        t1[j] = _mm512_sub_ps(_mm512_sub_ps(q[1][j], q[2][j]), q[3][j]);
-                    }
-                    for (r, t) in [t0, t1].iter().enumerate() {
-                        let y = 2 * ty + r;
+                    // A^T along the tile's columns, then along its rows.
+                    let cols: [[__m512; 4]; 6] = std::array::from_fn(|k| inverse6(col(&q, k)));
+                    let t: [[__m512; 6]; 4] = std::array::from_fn(|i| cols.map(|c| c[i]));
+                    for (i, ti) in t.iter().enumerate() {
+                        let y = TILE * ty + i;
                         if y >= h {
                             break;
                         }
-                        let left = _mm512_add_ps(_mm512_add_ps(_mm512_add_ps(t[0], t[1]), t[2]), b);
-                        let right =
-                            _mm512_add_ps(_mm512_sub_ps(_mm512_sub_ps(t[1], t[2]), t[3]), b);
-                        let row = dst.add(o * cs + (y - 2 * ty0) * w);
-                        for (half, idx) in [lo_idx, hi_idx].into_iter().enumerate() {
-                            let col = 2 * tx0 + 16 * half;
-                            if col >= w {
+                        let row = out.ptr.add(o * out.plane + (y - out.row0) * w);
+                        let values = inverse6(*ti).map(|v| _mm512_add_ps(v, b));
+                        let (x0, x1) = (TILE * tx0, (TILE * (tx0 + valid)).min(w));
+                        for (s, v) in interleave4(values).into_iter().enumerate() {
+                            let col = x0 + 16 * s;
+                            if col >= x1 {
                                 break;
                             }
-                            let mask = (((1u32 << (w - col).min(16)) - 1) & 0xffff) as __mmask16;
-                            let mut v = _mm512_permutex2var_ps(left, idx, right);
-                            if accumulate {
-                                v = _mm512_add_ps(_mm512_maskz_loadu_ps(mask, row.add(col)), v);
-                            }
-                            _mm512_mask_storeu_ps(row.add(col), mask, v);
+                            let mask = lanes_below(x1 - col);
+                            let dst = row.add(col);
+                            let v = if out.accumulate {
+                                _mm512_add_ps(_mm512_maskz_loadu_ps(mask, dst), v)
+                            } else {
+                                v
+                            };
+                            _mm512_mask_storeu_ps(dst, mask, v);
                         }
                     }
                 }
@@ -293,40 +299,353 @@ impl Winograd {
     }
 }
 
-/// Distance between the 16 per-point matrices of `len` floats: one cache line past a whole
-/// number of 4 KB pages. The transforms touch all 16 at the same offset at once, and at
-/// multiples of 4 KB apart (as the transformed inputs always are) the 16 lines fall into one
-/// set of the 12-way L1 and evict each other: the input transform of a 64-channel 296x392
-/// map, its data in cache, took 10.2 ms instead of 7.2.
+/// Column `k` of a 6x6 tile of vectors.
+#[inline(always)]
+fn col(q: &[[__m512; 6]; 6], k: usize) -> [__m512; 6] {
+    std::array::from_fn(|i| q[i][k])
+}
+
+/// A band's tiles: `first .. first + len` in row-major order, `row_tiles` per row.
+struct Tiles {
+    first: usize,
+    len: usize,
+    row_tiles: usize,
+}
+
+impl Tiles {
+    /// The first and last tile rows the band touches.
+    fn rows(&self) -> (usize, usize) {
+        (
+            self.first / self.row_tiles,
+            (self.first + self.len - 1) / self.row_tiles,
+        )
+    }
+
+    /// The band's tile columns in tile row `ty`.
+    fn columns(&self, ty: usize) -> std::ops::Range<usize> {
+        let start = ty * self.row_tiles;
+        let from = self.first.max(start) - start;
+        let to = (self.first + self.len).min(start + self.row_tiles) - start;
+        from..to
+    }
+
+    /// The band's column (GEMM column) of tile `(ty, tx)`.
+    fn column(&self, ty: usize, tx: usize) -> usize {
+        ty * self.row_tiles + tx - self.first
+    }
+}
+
+/// The mask of lanes `0 .. n` (`n <= 16`).
+fn lanes_below(n: usize) -> __mmask16 {
+    ((1u32 << n.min(16)) - 1) as __mmask16
+}
+
+/// Stores the `valid` lanes of `value` as columns `n ..` of row `c` of a packed right operand
+/// with `rows` rows (panels of `NR` columns, row-major inside): two masked stores where the
+/// columns cross into the next panel.
+///
+/// # Safety
+/// AVX-512F must be present; the columns must lie inside the operand at `point`.
+#[target_feature(enable = "avx512f")]
+#[inline]
+unsafe fn store_packed(
+    point: *mut f32,
+    rows: usize,
+    c: usize,
+    n: usize,
+    valid: usize,
+    value: __m512,
+) {
+    let (panel, lane) = (n / NR, n % NR);
+    let split = (NR - lane).min(valid);
+    let at = point.add(panel * rows * NR + c * NR + lane);
+    _mm512_mask_storeu_ps(at, lanes_below(split), value);
+    if split < valid {
+        // Lanes `split ..` go to the next panel's row from its start: the base lies `split`
+        // floats before it, and the masked-off lanes below are never written.
+        let next = point
+            .add((panel + 1) * rows * NR + c * NR)
+            .wrapping_sub(split);
+        let mask = lanes_below(valid) & !lanes_below(split);
+        _mm512_mask_storeu_ps(next, mask, value);
+    }
+}
+
+/// The six columns `d[.][j]` of 16 tiles in one input row: lane `l` of entry `j` is
+/// `line[base + 4 l + j]` (ReLU'd when `RELU`), 0 outside `0 .. w`.
+///
+/// # Safety
+/// AVX-512F must be present; `line` must hold `w` floats.
+#[target_feature(enable = "avx512f")]
+#[inline]
+unsafe fn phases<const RELU: bool>(line: *const f32, base: isize, w: isize) -> [__m512; 6] {
+    let inside = base >= 0 && base + 66 <= w;
+    let zero = _mm512_setzero_ps();
+    let relu = |v: __m512| if RELU { _mm512_max_ps(v, zero) } else { v };
+    // 16 input columns from `from`, zero outside the row.
+    let load = |from: isize| {
+        let v = if inside {
+            _mm512_loadu_ps(line.offset(from))
+        } else {
+            let lo = (-from).clamp(0, 16);
+            let hi = (w - from).clamp(0, 16);
+            let mask = ((1u32 << hi) - 1) & !((1u32 << lo) - 1);
+            // Masked-off lanes are never accessed, so the address may lie outside the line
+            // (wrapping arithmetic keeps it defined).
+            _mm512_maskz_loadu_ps(mask as __mmask16, line.wrapping_offset(from))
+        };
+        relu(v)
+    };
+    let scalar = |at: isize| {
+        let v = if (0..w).contains(&at) {
+            *line.offset(at)
+        } else {
+            0.0
+        };
+        relu(_mm512_set1_ps(v))
+    };
+    let even = _mm512_setr_epi32(0, 2, 4, 6, 8, 10, 12, 14, 16, 18, 20, 22, 24, 26, 28, 30);
+    let odd = _mm512_setr_epi32(1, 3, 5, 7, 9, 11, 13, 15, 17, 19, 21, 23, 25, 27, 29, 31);
+    let l: [__m512; 4] = std::array::from_fn(|q| load(base + 16 * q as isize));
+    // Columns base + 2 i (e) and base + 2 i + 1 (o), then every fourth.
+    let (e0, o0) = (
+        _mm512_permutex2var_ps(l[0], even, l[1]),
+        _mm512_permutex2var_ps(l[0], odd, l[1]),
+    );
+    let (e1, o1) = (
+        _mm512_permutex2var_ps(l[2], even, l[3]),
+        _mm512_permutex2var_ps(l[2], odd, l[3]),
+    );
+    let x0 = _mm512_permutex2var_ps(e0, even, e1);
+    let x2 = _mm512_permutex2var_ps(e0, odd, e1);
+    let x1 = _mm512_permutex2var_ps(o0, even, o1);
+    let x3 = _mm512_permutex2var_ps(o0, odd, o1);
+    // Columns 4 and 5 of tile l are columns 0 and 1 of tile l + 1; the last lane's come
+    // from past the 64 loaded columns.
+    let next = |v: __m512, at: isize| {
+        _mm512_castsi512_ps(_mm512_alignr_epi32::<1>(
+            _mm512_castps_si512(scalar(at)),
+            _mm512_castps_si512(v),
+        ))
+    };
+    let x4 = next(x0, base + 64);
+    let x5 = next(x1, base + 65);
+    [x0, x1, x2, x3, x4, x5]
+}
+
+/// `B^T x` for one 6-vector of the input transform (rows of `B^T` in [`BT`]).
+#[target_feature(enable = "avx512f")]
+#[inline]
+fn transform6([x0, x1, x2, x3, x4, x5]: [__m512; 6]) -> [__m512; 6] {
+    let c = _mm512_set1_ps;
+    let (a, b) = (_mm512_sub_ps(x4, x2), _mm512_sub_ps(x3, x1));
+    [
+        _mm512_fmadd_ps(
+            c(1.5),
+            b,
+            _mm512_fmadd_ps(c(-2.0), x2, _mm512_add_ps(x4, x0)),
+        ),
+        _mm512_fmadd_ps(
+            c(2.5),
+            x3,
+            _mm512_fmadd_ps(c(0.5), x2, _mm512_sub_ps(x4, x1)),
+        ),
+        _mm512_fmadd_ps(
+            c(0.5),
+            x3,
+            _mm512_fmadd_ps(c(-2.5), x2, _mm512_add_ps(x4, x1)),
+        ),
+        _mm512_fmadd_ps(c(2.0), b, a),
+        _mm512_fmadd_ps(c(-0.5), b, a),
+        _mm512_fmadd_ps(
+            c(1.5),
+            a,
+            _mm512_fmadd_ps(c(-2.0), x3, _mm512_add_ps(x5, x1)),
+        ),
+    ]
+}
+
+/// `A^T m` for one 6-vector of the output transform (rows of `A^T` in [`AT`]).
+#[target_feature(enable = "avx512f")]
+#[inline]
+fn inverse6([m0, m1, m2, m3, m4, m5]: [__m512; 6]) -> [__m512; 4] {
+    let c = _mm512_set1_ps;
+    let (s12, d12) = (_mm512_add_ps(m1, m2), _mm512_sub_ps(m1, m2));
+    [
+        _mm512_add_ps(_mm512_add_ps(m0, s12), _mm512_add_ps(m3, m4)),
+        _mm512_fmadd_ps(c(0.5), m3, _mm512_fmadd_ps(c(-2.0), m4, d12)),
+        _mm512_fmadd_ps(c(0.25), m3, _mm512_fmadd_ps(c(4.0), m4, s12)),
+        _mm512_fmadd_ps(
+            c(0.125),
+            m3,
+            _mm512_fmadd_ps(c(-8.0), m4, _mm512_add_ps(d12, m5)),
+        ),
+    ]
+}
+
+/// Output columns of 16 tiles: `y[j]` lane `l` is column `4 l + j`; returned as the 64
+/// columns in order, 16 per vector.
+#[target_feature(enable = "avx512f")]
+#[inline]
+fn interleave4(y: [__m512; 4]) -> [__m512; 4] {
+    let lo = _mm512_setr_epi32(0, 16, 1, 17, 2, 18, 3, 19, 4, 20, 5, 21, 6, 22, 7, 23);
+    let hi = _mm512_setr_epi32(8, 24, 9, 25, 10, 26, 11, 27, 12, 28, 13, 29, 14, 30, 15, 31);
+    // Pairs (y0, y1) and (y2, y3) of each lane, then the two pairs of a lane side by side.
+    let (a, b) = (
+        _mm512_permutex2var_ps(y[0], lo, y[1]),
+        _mm512_permutex2var_ps(y[0], hi, y[1]),
+    );
+    let (c, d) = (
+        _mm512_permutex2var_ps(y[2], lo, y[3]),
+        _mm512_permutex2var_ps(y[2], hi, y[3]),
+    );
+    let pd = |u: __m512, idx: __m512i, v: __m512| {
+        _mm512_castpd_ps(_mm512_permutex2var_pd(
+            _mm512_castps_pd(u),
+            idx,
+            _mm512_castps_pd(v),
+        ))
+    };
+    let lo2 = _mm512_setr_epi64(0, 8, 1, 9, 2, 10, 3, 11);
+    let hi2 = _mm512_setr_epi64(4, 12, 5, 13, 6, 14, 7, 15);
+    [pd(a, lo2, c), pd(a, hi2, c), pd(b, lo2, d), pd(b, hi2, d)]
+}
+
+/// Distance between the 36 per-point matrices of `len` floats: one cache line past a whole
+/// number of 4 KB pages. The transforms touch all 36 at the same offset at once, and at
+/// multiples of 4 KB apart the lines fall into one set of the 12-way L1 and evict each
+/// other: the F(2x2, 3x3) input transform of a 64-channel 296x392 map, its data in cache,
+/// took 10.2 ms instead of 7.2.
 fn point_stride(len: usize) -> usize {
     const PAGE_FLOATS: usize = 1024;
     len.next_multiple_of(PAGE_FLOATS) + super::pool::LINE_FLOATS
 }
 
-/// Rows of `B^T d` for `B^T` = [1 0 -1 0], [0 1 1 0], [0 -1 1 0], [0 1 0 -1]. A plain loop,
-/// not `array::from_fn` closures: LLVM once left such a closure out of line here (a call per
-/// vector), which made the fusion and head phases 5-10 % slower after an unrelated change.
-#[target_feature(enable = "avx512f")]
-#[inline]
-fn transform_rows(d: &[[__m512; 4]; 4]) -> [[__m512; 4]; 4] {
-    let mut t = [[_mm512_setzero_ps(); 4]; 4];
-    for j in 0..4 {
-        t[0][j] = _mm512_sub_ps(d[0][j], d[2][j]);
-        t[1][j] = _mm512_add_ps(d[1][j], d[2][j]);
-        t[2][j] = _mm512_sub_ps(d[2][j], d[1][j]);
-        t[3][j] = _mm512_sub_ps(d[1][j], d[3][j]);
-    }
-    t
-}
+#[cfg(test)]
+mod tests {
+    use super::*;
 
-/// One row of `(B^T d) B`: the same combination along the columns.
-#[target_feature(enable = "avx512f")]
-#[inline]
-fn transform_row(t: &[__m512; 4]) -> [__m512; 4] {
-    [
-        _mm512_sub_ps(t[0], t[2]),
-        _mm512_add_ps(t[1], t[2]),
-        _mm512_sub_ps(t[2], t[1]),
-        _mm512_sub_ps(t[1], t[3]),
-    ]
+    /// `y = M x` in f64 for a matrix of 6 columns.
+    fn apply<const R: usize>(m: &[[f64; 6]; R], x: [f64; 6]) -> [f64; R] {
+        std::array::from_fn(|r| (0..6).map(|j| m[r][j] * x[j]).sum())
+    }
+
+    fn lanes(v: __m512) -> [f32; 16] {
+        // SAFETY: a plain store of one vector into 16 floats.
+        let mut out = [0.0; 16];
+        unsafe { _mm512_storeu_ps(out.as_mut_ptr(), v) };
+        out
+    }
+
+    #[test]
+    fn matrices_give_the_3x3_correlation() {
+        // A^T [(G g G^T) (.) (B^T d B)] A is the correlation of d with g, for all 4x4 outputs.
+        let d: Vec<f64> = (0..36).map(|i| ((i * 37 % 11) as f64) - 5.0).collect();
+        let g: Vec<f64> = (0..9).map(|i| ((i * 7 % 5) as f64) - 2.0).collect();
+        let gt = |a: usize, b: usize| -> f64 {
+            (0..3)
+                .flat_map(|i| (0..3).map(move |j| (i, j)))
+                .map(|(i, j)| G[a][i] * g[i * 3 + j] * G[b][j])
+                .sum()
+        };
+        let bt = |a: usize, b: usize| -> f64 {
+            (0..6)
+                .flat_map(|i| (0..6).map(move |j| (i, j)))
+                .map(|(i, j)| BT[a][i] * d[i * 6 + j] * BT[b][j])
+                .sum()
+        };
+        let m: Vec<f64> = (0..36)
+            .map(|p| gt(p / 6, p % 6) * bt(p / 6, p % 6))
+            .collect();
+        for y in 0..4 {
+            for x in 0..4 {
+                let got: f64 = (0..36).map(|p| AT[y][p / 6] * m[p] * AT[x][p % 6]).sum();
+                let want: f64 = (0..9).map(|k| d[(y + k / 3) * 6 + x + k % 3] * g[k]).sum();
+                assert!(
+                    (got - want).abs() < 1e-9,
+                    "output ({y}, {x}): {got} vs {want}"
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn vector_transforms_match_the_matrices() {
+        if !Winograd::available() {
+            eprintln!("skipped: no AVX-512F on this CPU");
+            return;
+        }
+        let x: [[f32; 16]; 6] =
+            std::array::from_fn(|j| std::array::from_fn(|l| (j * 16 + l) as f32 * 0.37 - 11.0));
+        // SAFETY: AVX-512F is present.
+        let (fwd, inv) = unsafe {
+            let v = x.map(|row| _mm512_loadu_ps(row.as_ptr()));
+            (transform6(v).map(lanes), inverse6(v).map(lanes))
+        };
+        for l in 0..16 {
+            let column: [f64; 6] = std::array::from_fn(|j| x[j][l] as f64);
+            let (want_fwd, want_inv) = (apply(&BT, column), apply(&AT, column));
+            for (r, want) in want_fwd.iter().enumerate() {
+                assert!(
+                    (fwd[r][l] as f64 - want).abs() < 1e-4,
+                    "B^T row {r} lane {l}"
+                );
+            }
+            for (r, want) in want_inv.iter().enumerate() {
+                assert!(
+                    (inv[r][l] as f64 - want).abs() < 1e-4,
+                    "A^T row {r} lane {l}"
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn phases_and_interleave_are_each_others_layouts() {
+        if !Winograd::available() {
+            eprintln!("skipped: no AVX-512F on this CPU");
+            return;
+        }
+        // A row whose columns 0 .. w hold 1 + their index; 16 tiles read from base on, at
+        // the left edge (base -1), inside and past the right edge.
+        let w = 90isize;
+        let line: Vec<f32> = (0..w).map(|i| (1 + i) as f32 - 40.0).collect();
+        for base in [-1isize, 7, 23, 60] {
+            for relu in [false, true] {
+                // SAFETY: AVX-512F is present; the line holds w floats.
+                let got = unsafe {
+                    if relu {
+                        phases::<true>(line.as_ptr(), base, w)
+                    } else {
+                        phases::<false>(line.as_ptr(), base, w)
+                    }
+                };
+                for (j, v) in got.into_iter().enumerate() {
+                    for (l, value) in lanes(v).into_iter().enumerate() {
+                        let at = base + 4 * l as isize + j as isize;
+                        let mut want = if (0..w).contains(&at) {
+                            line[at as usize]
+                        } else {
+                            0.0
+                        };
+                        if relu {
+                            want = want.max(0.0);
+                        }
+                        assert_eq!(value, want, "base {base} column {j} lane {l}");
+                    }
+                }
+            }
+        }
+        let y: [__m512; 4] = std::array::from_fn(|j| {
+            let v: [f32; 16] = std::array::from_fn(|l| (4 * l + j) as f32);
+            // SAFETY: AVX-512F is present.
+            unsafe { _mm512_loadu_ps(v.as_ptr()) }
+        });
+        // SAFETY: AVX-512F is present.
+        let columns = unsafe { interleave4(y) };
+        for (s, v) in columns.into_iter().enumerate() {
+            let want: [f32; 16] = std::array::from_fn(|i| (16 * s + i) as f32);
+            assert_eq!(lanes(v), want, "output vector {s}");
+        }
+    }
 }
