@@ -207,14 +207,16 @@ impl Winograd {
                     vector += 1;
                     // d[i][j] of tile (ty, tx) is row 4 ty - 1 + i, column 4 tx - 1 + j.
                     let base = (TILE * tx0) as isize - 1;
-                    let mut rows = [[zero; 6]; 6];
-                    for (i, row) in rows.iter_mut().enumerate() {
+                    // Built row by row, not zeroed first: a zeroed 6x6 array of vectors was a
+                    // memset call per vector of tiles (6 % of the convolution).
+                    let rows: [[__m512; 6]; 6] = std::array::from_fn(|i| {
                         let r = (TILE * ty) as isize - 1 + i as isize;
                         if (0..h).contains(&r) {
-                            let line = plane.offset(r * w);
-                            *row = transform6(phases::<RELU>(line, base, w));
+                            transform6(phases::<RELU>(plane.offset(r * w), base, w))
+                        } else {
+                            [zero; 6]
                         }
-                    }
+                    });
                     let n = band.column(ty, tx0);
                     let valid = (columns.end - tx0).min(LANES);
                     for k in 0..6 {
@@ -263,10 +265,11 @@ impl Winograd {
                     let valid = (columns.end - tx0).min(LANES);
                     let mask = lanes_below(valid);
                     let at = m.as_ptr().add(o * band.len + n);
-                    let mut q = [[_mm512_setzero_ps(); 6]; 6];
-                    for (p, v) in q.iter_mut().flatten().enumerate() {
-                        *v = _mm512_maskz_loadu_ps(mask, at.add(p * m_step));
-                    }
+                    let q: [[__m512; 6]; 6] = std::array::from_fn(|a| {
+                        std::array::from_fn(|k| {
+                            _mm512_maskz_loadu_ps(mask, at.add((a * 6 + k) * m_step))
+                        })
+                    });
                     // A^T along the tile's columns, then along its rows.
                     let cols: [[__m512; 4]; 6] = std::array::from_fn(|k| inverse6(col(&q, k)));
                     let t: [[__m512; 6]; 4] = std::array::from_fn(|i| cols.map(|c| c[i]));
