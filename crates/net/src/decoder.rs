@@ -228,17 +228,17 @@ impl Decoder {
         trace.emit("head.conv1", &conv1.stage_shape(), &conv1.data);
         let (h_in, w_in) = (hp * self.patch, wp * self.patch);
         let mut logits = trace.timed(Phase::Head, || {
-            let up = upsample_planes(&conv1, h_in, w_in);
             let mut logits = Buf::overwritten(h_in * w_in);
             let dst = SharedOut(logits.as_mut_ptr());
-            // output_conv2.0 + ReLU + output_conv2.2 per pixel band, so the F_h-channel
-            // full-resolution map never exists.
-            self.output_conv2.forward_tiles(&up, |c0, cols, tile| {
-                // SAFETY: each band writes only its own pixels [c0, c0 + cols) of `logits`,
-                // which outlives the parallel loop.
-                let out = unsafe { std::slice::from_raw_parts_mut(dst.get().add(c0), cols) };
-                relu_weighted_sum(tile, &self.logits.0, self.logits.1, out);
-            });
+            // The upsampling, output_conv2.0 + ReLU + output_conv2.2 per pixel band, so the
+            // F_h-channel full-resolution maps never exist.
+            self.output_conv2
+                .forward_tiles(&conv1, (h_in, w_in), |c0, cols, tile| {
+                    // SAFETY: each band writes only its own pixels [c0, c0 + cols) of `logits`,
+                    // which outlives the parallel loop.
+                    let out = unsafe { std::slice::from_raw_parts_mut(dst.get().add(c0), cols) };
+                    relu_weighted_sum(tile, &self.logits.0, self.logits.1, out);
+                });
             Planes::new(1, h_in, w_in, logits)
         });
         trace.emit("head.logits", &logits.stage_shape(), &logits.data);

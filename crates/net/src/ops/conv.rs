@@ -7,10 +7,12 @@ use rayon::prelude::*;
 use super::gemm::{
     gemm_packed, gemm_packed_raw, pack_a, pack_b, packed_a_len, packed_b_len, MatRef, NR,
 };
+#[cfg(target_arch = "x86_64")]
+use super::resize::PlaneUpsampler;
 use super::scratch::with_scratch;
 #[cfg(target_arch = "x86_64")]
-use super::winograd::{BandOut, Winograd, TILE};
-use super::{Buf, Epilogue, Linear, Planes, SharedOut};
+use super::winograd::{band_input_rows, BandOut, MapRows, Winograd, TILE};
+use super::{upsample_planes, Buf, Epilogue, Linear, Planes, SharedOut};
 
 /// Output pixels per parallel band at most (a multiple of the micro-tile width).
 const BAND_PIXELS: usize = 8 * NR;
@@ -154,7 +156,7 @@ impl Conv2d {
             Method::Winograd(wg) => {
                 let dst = SharedOut(out.as_mut_ptr());
                 let tiles = wg.band_tiles().max(NR) / NR * NR;
-                return winograd_bands(x, tiles, NR, |first, len| {
+                return winograd_bands((x.h, x.w), tiles, NR, |first, len| {
                     let out = BandOut {
                         ptr: dst.get(),
                         row0: 0,
@@ -164,7 +166,7 @@ impl Conv2d {
                     // SAFETY: AVX-512F was detected when `wg` was built; the band writes
                     // the pixels of its tiles in each output plane, inside `out` (size
                     // checked above) and disjoint from every other band's.
-                    unsafe { wg.band(x, relu_input, first, len, bias, &out) }
+                    unsafe { wg.band(&MapRows::whole(x), relu_input, first, len, bias, &out) }
                 });
             }
         };
@@ -181,41 +183,31 @@ impl Conv2d {
         });
     }
 
-    /// The convolution of `x` band by band, without a full output: `finish(first pixel,
-    /// pixels, tile)` receives each band's `[C_out, pixels]` tile, bias included.
-    pub fn forward_tiles<F>(&self, x: &Planes, finish: F)
+    /// The convolution of `x` resized to `size` (bilinear, `align_corners=True`; as it is
+    /// when `size` is its own) band by band, without a full output: `finish(first pixel,
+    /// pixels, tile)` receives each band's `[C_out, pixels]` tile, bias included. On the
+    /// Winograd path the resized map does not exist either: each band resamples the input
+    /// rows it reads (writing the head's 32 x 518 x 686 map, 45 MB, and reading it back
+    /// cost the head about 10 ms on one thread).
+    pub fn forward_tiles<F>(&self, x: &Planes, size: (usize, usize), finish: F)
     where
         F: Fn(usize, usize, &[f32]) + Sync,
     {
         assert_eq!(x.c, self.cin, "conv input channels");
+        let resized = size != (x.h, x.w);
+        #[cfg(target_arch = "x86_64")]
+        if let Method::Winograd(wg) = &self.method {
+            let up = resized.then(|| PlaneUpsampler::new(x.h, x.w, size.0, size.1));
+            return self.winograd_tiles(wg, x, size, up.as_ref(), finish);
+        }
+        if resized {
+            return self.forward_tiles(&upsample_planes(x, size.0, size.1), size, finish);
+        }
+        let Method::Gemm(weight) = &self.method else {
+            unreachable!("Winograd convolutions returned above")
+        };
         let (oh, ow) = self.out_size(x.h, x.w);
         let n = oh * ow;
-        let weight = match &self.method {
-            Method::Gemm(weight) => weight,
-            #[cfg(target_arch = "x86_64")]
-            Method::Winograd(wg) => {
-                let bias = self.bias.as_deref();
-                // Bands of whole tile rows: each band's pixels are one run.
-                let row_tiles = ow.div_ceil(TILE);
-                let tiles = (wg.band_tiles() / row_tiles).max(1) * row_tiles;
-                return winograd_bands(x, tiles, row_tiles, |first, len| {
-                    let row0 = first / row_tiles * TILE;
-                    let rows = ((first + len) / row_tiles * TILE).min(oh) - row0;
-                    // The band's tile; `with_scratch` is taken by the band itself.
-                    let mut tile = Buf::overwritten(self.cout * rows * ow);
-                    let out = BandOut {
-                        ptr: tile.as_mut_ptr(),
-                        row0,
-                        plane: rows * ow,
-                        accumulate: false,
-                    };
-                    // SAFETY: AVX-512F was detected when `wg` was built; the band writes
-                    // `cout` planes of its `rows * ow` pixels, exactly `tile`.
-                    unsafe { wg.band(x, false, first, len, bias, &out) };
-                    finish(row0 * ow, rows * ow, &tile);
-                });
-            }
-        };
         let (m, kk) = (self.cout, weight.k);
         let band_len = band_pixels(n);
         (0..n.div_ceil(band_len)).into_par_iter().for_each(|band| {
@@ -229,6 +221,57 @@ impl Conv2d {
                 gemm_packed(m, cols, kk, &weight.data, packed, tile, cols, true);
                 finish(c0, cols, tile);
             });
+        });
+    }
+
+    /// [`Conv2d::forward_tiles`] on the Winograd path, of `x` resampled by `up` to `(h, w)`
+    /// (`x` itself without it): bands of whole tile rows, so that each band's pixels are
+    /// one run.
+    #[cfg(target_arch = "x86_64")]
+    fn winograd_tiles<F>(
+        &self,
+        wg: &Winograd,
+        x: &Planes,
+        (h, w): (usize, usize),
+        up: Option<&PlaneUpsampler>,
+        finish: F,
+    ) where
+        F: Fn(usize, usize, &[f32]) + Sync,
+    {
+        let bias = self.bias.as_deref();
+        let row_tiles = w.div_ceil(TILE);
+        let tiles = (wg.band_tiles() / row_tiles).max(1) * row_tiles;
+        winograd_bands((h, w), tiles, row_tiles, |first, len| {
+            let row0 = first / row_tiles * TILE;
+            let rows = ((first + len) / row_tiles * TILE).min(h) - row0;
+            let resampled = up.map(|up| {
+                let (r0, r1) = band_input_rows(h, w, first, len);
+                let mut data = Buf::overwritten(x.c * (r1 - r0) * w);
+                up.rows(x, r0, r1, &mut data);
+                (r0, data)
+            });
+            let input = match &resampled {
+                Some((r0, data)) => MapRows {
+                    data,
+                    c: x.c,
+                    h,
+                    w,
+                    row0: *r0,
+                },
+                None => MapRows::whole(x),
+            };
+            // The band's tile; `with_scratch` is taken by the band itself.
+            let mut tile = Buf::overwritten(self.cout * rows * w);
+            let out = BandOut {
+                ptr: tile.as_mut_ptr(),
+                row0,
+                plane: rows * w,
+                accumulate: false,
+            };
+            // SAFETY: AVX-512F was detected when `wg` was built; the band writes `cout`
+            // planes of its `rows * w` pixels, exactly `tile`.
+            unsafe { wg.band(&input, false, first, len, bias, &out) };
+            finish(row0 * w, rows * w, &tile);
         });
     }
 
@@ -303,12 +346,17 @@ impl Conv2d {
     }
 }
 
-/// Runs `band(first, len)` in parallel over the tiles of a Winograd convolution of `x` (in
-/// row-major order), in bands of at most `tiles` tiles, a multiple of `unit`; smaller bands
-/// on small maps, so that every thread gets at least two.
+/// Runs `band(first, len)` in parallel over the tiles of a Winograd convolution of an
+/// `h x w` map (in row-major order), in bands of at most `tiles` tiles, a multiple of
+/// `unit`; smaller bands on small maps, so that every thread gets at least two.
 #[cfg(target_arch = "x86_64")]
-fn winograd_bands(x: &Planes, tiles: usize, unit: usize, band: impl Fn(usize, usize) + Sync) {
-    let total = x.h.div_ceil(TILE) * x.w.div_ceil(TILE);
+fn winograd_bands(
+    (h, w): (usize, usize),
+    tiles: usize,
+    unit: usize,
+    band: impl Fn(usize, usize) + Sync,
+) {
+    let total = h.div_ceil(TILE) * w.div_ceil(TILE);
     let share = total
         .div_ceil(2 * rayon::current_num_threads())
         .next_multiple_of(unit);
@@ -587,7 +635,7 @@ mod tests {
             gemm.forward_into(&x, true, &mut want, true);
             assert_close(&acc, &want, WINOGRAD_TOL, "winograd accumulate");
             let tiled = std::sync::Mutex::new(vec![f32::NAN; cout * h * w]);
-            fast.forward_tiles(&x, |c0, cols, tile| {
+            fast.forward_tiles(&x, (h, w), |c0, cols, tile| {
                 let mut out = tiled.lock().unwrap();
                 for (o, row) in tile.chunks_exact(cols).enumerate() {
                     out[o * h * w + c0..][..cols].copy_from_slice(row);
@@ -613,7 +661,8 @@ mod tests {
                 };
                 let tiles = h.div_ceil(TILE) * w.div_ceil(TILE);
                 // SAFETY: AVX-512F was detected when `wg` was built; `one` holds the map.
-                unsafe { wg.band(&x, false, 0, tiles, fast.bias.as_deref(), &out) };
+                let input = MapRows::whole(&x);
+                unsafe { wg.band(&input, false, 0, tiles, fast.bias.as_deref(), &out) };
                 assert_close(&one, &want.data, WINOGRAD_TOL, "winograd single band");
             }
         }

@@ -53,21 +53,27 @@ pub fn upsample_bilinear_align_corners(
         return out;
     }
     let (ty, tx) = (linear_taps(h, out_h), RowTaps::new(w, out_w));
-    resize_plane(src, &ty, &tx, &mut out);
+    resize_rows(src, &ty, &tx, &mut out);
     out
 }
 
-/// Separable: every source row is interpolated along x once (an output row pair shares its
-/// source rows with its neighbours when upsampling), then each output row blends two of
-/// them with contiguous, vectorisable loads. The arithmetic per output value is the direct
-/// formula's, in the same order, so the result is bit for bit the same.
-fn resize_plane(src: &[f32], ty: &[LinearTap], tx: &RowTaps, out: &mut [f32]) {
+/// The resize of the plane `src` to the consecutive output rows whose y taps are `ty` (all
+/// of them for the whole plane) into `out`. Separable: every source row those rows read is
+/// interpolated along x once (an output row pair shares its source rows with its neighbours
+/// when upsampling), then each output row blends two of them with contiguous, vectorisable
+/// loads. The arithmetic per output value is the direct formula's, in the same order, so
+/// the result is bit for bit the same.
+fn resize_rows(src: &[f32], ty: &[LinearTap], tx: &RowTaps, out: &mut [f32]) {
     let ow = tx.taps.len();
-    let h = src.len() / tx.w;
-    with_scratch(h * ow, 0, |rows, _| {
-        tx.interpolate_rows(src, rows);
+    let (Some(first), Some(last)) = (ty.first(), ty.last()) else {
+        return;
+    };
+    let (s0, s1) = (first.i0, last.i1 + 1);
+    with_scratch((s1 - s0) * ow, 0, |rows, _| {
+        tx.interpolate_rows(&src[s0 * tx.w..s1 * tx.w], rows);
         for (row, t) in out.chunks_exact_mut(ow).zip(ty) {
-            let (top, bottom) = (&rows[t.i0 * ow..][..ow], &rows[t.i1 * ow..][..ow]);
+            let at = |i: usize| &rows[(i - s0) * ow..][..ow];
+            let (top, bottom) = (at(t.i0), at(t.i1));
             for ((o, &a), &b) in row.iter_mut().zip(top).zip(bottom) {
                 *o = t.w0 * a + t.w1 * b;
             }
@@ -209,8 +215,44 @@ pub(crate) fn upsample_planes(x: &Planes, out_h: usize, out_w: usize) -> Planes 
     let mut out = Buf::overwritten(x.c * out_h * out_w);
     out.par_chunks_mut(out_h * out_w)
         .zip(x.data.par_chunks(x.h * x.w))
-        .for_each(|(dst, src)| resize_plane(src, &ty, &tx, dst));
+        .for_each(|(dst, src)| resize_rows(src, &ty, &tx, dst));
     Planes::new(x.c, out_h, out_w, out)
+}
+
+/// [`upsample_planes`] a band of output rows at a time, for a consumer that reads each band
+/// while it is in cache instead of a whole resized map from memory.
+pub(crate) struct PlaneUpsampler {
+    ty: Vec<LinearTap>,
+    tx: RowTaps,
+    h: usize,
+}
+
+impl PlaneUpsampler {
+    /// Resizes `h x w` planes to `out_h x out_w` (`align_corners=True`).
+    pub fn new(h: usize, w: usize, out_h: usize, out_w: usize) -> PlaneUpsampler {
+        PlaneUpsampler {
+            ty: linear_taps(h, out_h),
+            tx: RowTaps::new(w, out_w),
+            h,
+        }
+    }
+
+    /// Output rows `r0 .. r1` of every plane of `x` into `out` (`[x.c][r1 - r0][out_w]`), the
+    /// values [`upsample_planes`] gives them.
+    pub fn rows(&self, x: &Planes, r0: usize, r1: usize, out: &mut [f32]) {
+        assert!(
+            x.h == self.h && x.w == self.tx.w && r0 <= r1 && r1 <= self.ty.len(),
+            "upsampler input and rows"
+        );
+        let len = (r1 - r0) * self.tx.taps.len();
+        assert_eq!(out.len(), x.c * len, "upsampled rows size");
+        for (dst, src) in out
+            .chunks_exact_mut(len)
+            .zip(x.data.chunks_exact(x.h * x.w))
+        {
+            resize_rows(src, &self.ty[r0..r1], &self.tx, dst);
+        }
+    }
 }
 
 /// PyTorch's bicubic kernel with `A = -0.75`, at distance `s`.

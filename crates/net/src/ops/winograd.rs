@@ -67,6 +67,48 @@ pub(crate) struct Winograd {
     cout: usize,
 }
 
+/// Rows `row0 ..` of every channel of a `c x h x w` map, channel after channel: the whole
+/// map, or only the rows a band reads ([`band_input_rows`]).
+pub(crate) struct MapRows<'a> {
+    pub data: &'a [f32],
+    pub c: usize,
+    pub h: usize,
+    pub w: usize,
+    pub row0: usize,
+}
+
+impl<'a> MapRows<'a> {
+    /// All of `x`.
+    pub fn whole(x: &'a Planes) -> MapRows<'a> {
+        MapRows {
+            data: &x.data,
+            c: x.c,
+            h: x.h,
+            w: x.w,
+            row0: 0,
+        }
+    }
+
+    /// Rows held per channel.
+    fn rows(&self) -> usize {
+        self.data.len() / (self.c * self.w)
+    }
+}
+
+/// The input rows (of an `h x w` map) that tiles `first .. first + len` read.
+pub(crate) fn band_input_rows(h: usize, w: usize, first: usize, len: usize) -> (usize, usize) {
+    let (ty_first, ty_last) = Tiles {
+        first,
+        len,
+        row_tiles: w.div_ceil(TILE),
+    }
+    .rows();
+    (
+        (TILE * ty_first).saturating_sub(1),
+        (TILE * ty_last + TILE + 1).min(h),
+    )
+}
+
 /// Where a band's output goes: pixel `(y, x)` of channel `o` at `ptr + o plane + (y - row0) w
 /// + x`, added to what is there when `accumulate`.
 pub(crate) struct BandOut {
@@ -122,7 +164,7 @@ impl Winograd {
     #[target_feature(enable = "avx512f")]
     pub unsafe fn band(
         &self,
-        x: &Planes,
+        x: &MapRows,
         relu: bool,
         first: usize,
         len: usize,
@@ -134,6 +176,11 @@ impl Winograd {
         assert!(
             len > 0 && first + len <= x.h.div_ceil(TILE) * row_tiles,
             "band inside the map"
+        );
+        let (r0, r1) = band_input_rows(x.h, x.w, first, len);
+        assert!(
+            x.data.len() == x.c * x.rows() * x.w && x.row0 <= r0 && r1 <= x.row0 + x.rows(),
+            "the band's input rows at hand"
         );
         let band = Tiles {
             first,
@@ -168,7 +215,7 @@ impl Winograd {
     #[inline(never)]
     unsafe fn input_transform<const RELU: bool>(
         &self,
-        x: &Planes,
+        x: &MapRows,
         band: &Tiles,
         v: &mut [f32],
         v_step: usize,
@@ -181,16 +228,20 @@ impl Winograd {
         // band reads only a few rows of each of many planes that come from memory, runs too
         // short for the hardware prefetcher.
         let (ty_first, ty_last) = band.rows();
-        let first_row = (TILE * ty_first).saturating_sub(1);
-        let end_row = (TILE * ty_last + TILE + 2).min(x.h);
+        let (first_row, end_row) = band_input_rows(x.h, x.w, band.first, band.len);
         let run_lines = ((end_row - first_row) * x.w).div_ceil(LANES);
         let vectors: usize = (ty_first..=ty_last)
             .map(|ty| band.columns(ty).len().div_ceil(LANES))
             .sum();
         let lines_per_vector = run_lines.div_ceil(vectors);
         for c in 0..cin {
-            let plane = x.data.as_ptr().add(c * x.h * x.w);
-            let next_run = plane.wrapping_add((x.h + first_row) * x.w);
+            // Row r of the channel at `plane + r w` (rows below `row0` are never read).
+            let plane = x
+                .data
+                .as_ptr()
+                .add(c * x.rows() * x.w)
+                .wrapping_sub(x.row0 * x.w);
+            let next_run = plane.wrapping_add((x.rows() + first_row) * x.w);
             let mut vector = 0;
             for ty in ty_first..=ty_last {
                 let columns = band.columns(ty);
@@ -212,7 +263,7 @@ impl Winograd {
                     let rows: [[__m512; 6]; 6] = std::array::from_fn(|i| {
                         let r = (TILE * ty) as isize - 1 + i as isize;
                         if (0..h).contains(&r) {
-                            transform6(phases::<RELU>(plane.offset(r * w), base, w))
+                            transform6(phases::<RELU>(plane.wrapping_offset(r * w), base, w))
                         } else {
                             [zero; 6]
                         }
@@ -247,7 +298,7 @@ impl Winograd {
     #[inline(never)]
     unsafe fn output_transform(
         &self,
-        x: &Planes,
+        x: &MapRows,
         band: &Tiles,
         m: &[f32],
         m_step: usize,
