@@ -648,6 +648,22 @@ mod tests {
                 WINOGRAD_TOL,
                 "winograd tiles",
             );
+            // Of the map resized on the fly, against the resized map.
+            let (h2, w2) = (2 * h + 3, w + 5);
+            let tiled = std::sync::Mutex::new(vec![f32::NAN; cout * h2 * w2]);
+            fast.forward_tiles(&x, (h2, w2), |c0, cols, tile| {
+                let mut out = tiled.lock().unwrap();
+                for (o, row) in tile.chunks_exact(cols).enumerate() {
+                    out[o * h2 * w2 + c0..][..cols].copy_from_slice(row);
+                }
+            });
+            let resized = gemm.forward(&upsample_planes(&x, h2, w2), false);
+            assert_close(
+                &tiled.into_inner().unwrap(),
+                &resized.data,
+                WINOGRAD_TOL,
+                "winograd tiles of the resized map",
+            );
             // The whole map as one band: rows of tiles that start anywhere in a weight panel,
             // so vectors of tiles cross from one panel into the next.
             #[cfg(target_arch = "x86_64")]

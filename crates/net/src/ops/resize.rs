@@ -246,6 +246,9 @@ impl PlaneUpsampler {
         );
         let len = (r1 - r0) * self.tx.taps.len();
         assert_eq!(out.len(), x.c * len, "upsampled rows size");
+        if len == 0 {
+            return;
+        }
         for (dst, src) in out
             .chunks_exact_mut(len)
             .zip(x.data.chunks_exact(x.h * x.w))
@@ -404,6 +407,30 @@ mod tests {
         for c in 0..3 {
             let one = upsample_bilinear_align_corners(&x.data[c * 20..(c + 1) * 20], 4, 5, 7, 9);
             assert_eq!(&got.data[c * 63..(c + 1) * 63], &one[..]);
+        }
+    }
+
+    #[test]
+    fn row_bands_are_the_whole_resize_bit_for_bit() {
+        // Upsampling (rows read by two bands each) and downsampling, bands of every size.
+        for (h, w, oh, ow) in [(5, 37, 19, 70), (23, 40, 9, 17)] {
+            let x = Planes::new(2, h, w, random(2 * h * w, 17));
+            let want = upsample_planes(&x, oh, ow);
+            let up = PlaneUpsampler::new(h, w, oh, ow);
+            for (r0, r1) in [(0, oh), (0, 1), (3, 8), (oh - 2, oh), (4, 4)] {
+                let mut got = vec![f32::NAN; 2 * (r1 - r0) * ow];
+                up.rows(&x, r0, r1, &mut got);
+                for c in 0..2 {
+                    let rows = &want.data[(c * oh + r0) * ow..(c * oh + r1) * ow];
+                    let band = &got[c * (r1 - r0) * ow..(c + 1) * (r1 - r0) * ow];
+                    assert!(
+                        rows.iter()
+                            .zip(band)
+                            .all(|(a, b)| a.to_bits() == b.to_bits()),
+                        "{h}x{w} -> {oh}x{ow}, rows {r0}..{r1}, plane {c}"
+                    );
+                }
+            }
         }
     }
 
