@@ -623,10 +623,18 @@ mod tests {
         }
     }
 
+    /// Whether the vector tests can run on this CPU (saying so when not).
+    fn vectors_here() -> bool {
+        let here = Winograd::available();
+        if !here {
+            eprintln!("skipped: no AVX-512F on this CPU");
+        }
+        here
+    }
+
     #[test]
     fn vector_transforms_match_the_matrices() {
-        if !Winograd::available() {
-            eprintln!("skipped: no AVX-512F on this CPU");
+        if !vectors_here() {
             return;
         }
         let x: [[f32; 16]; 6] =
@@ -656,12 +664,12 @@ mod tests {
 
     #[test]
     fn phases_and_interleave_are_each_others_layouts() {
-        if !Winograd::available() {
-            eprintln!("skipped: no AVX-512F on this CPU");
+        if !vectors_here() {
             return;
         }
-        // A row whose columns 0 .. w hold 1 + their index; 16 tiles read from base on, at
-        // the left edge (base -1), inside and past the right edge.
+        // A row whose columns 0 .. w hold their index minus 39 (negative on the left, for the
+        // ReLU); 16 tiles read from base on, at the left edge (base -1), inside and past the
+        // right edge.
         let w = 90isize;
         let line: Vec<f32> = (0..w).map(|i| (1 + i) as f32 - 40.0).collect();
         for base in [-1isize, 7, 23, 60] {
