@@ -462,18 +462,10 @@ unsafe fn phases<const RELU: bool>(line: *const f32, base: isize, w: isize) -> [
     let odd = _mm512_setr_epi32(1, 3, 5, 7, 9, 11, 13, 15, 17, 19, 21, 23, 25, 27, 29, 31);
     let l: [__m512; 4] = std::array::from_fn(|q| load(base + 16 * q as isize));
     // Columns base + 2 i (e) and base + 2 i + 1 (o), then every fourth.
-    let (e0, o0) = (
-        _mm512_permutex2var_ps(l[0], even, l[1]),
-        _mm512_permutex2var_ps(l[0], odd, l[1]),
-    );
-    let (e1, o1) = (
-        _mm512_permutex2var_ps(l[2], even, l[3]),
-        _mm512_permutex2var_ps(l[2], odd, l[3]),
-    );
-    let x0 = _mm512_permutex2var_ps(e0, even, e1);
-    let x2 = _mm512_permutex2var_ps(e0, odd, e1);
-    let x1 = _mm512_permutex2var_ps(o0, even, o1);
-    let x3 = _mm512_permutex2var_ps(o0, odd, o1);
+    let (e0, o0) = two_picks(l[0], l[1], even, odd);
+    let (e1, o1) = two_picks(l[2], l[3], even, odd);
+    let (x0, x2) = two_picks(e0, e1, even, odd);
+    let (x1, x3) = two_picks(o0, o1, even, odd);
     // Columns 4 and 5 of tile l are columns 0 and 1 of tile l + 1; the last lane's come
     // from past the 64 loaded columns.
     let next = |v: __m512, at: isize| {
@@ -537,6 +529,16 @@ fn inverse6([m0, m1, m2, m3, m4, m5]: [__m512; 6]) -> [__m512; 4] {
     ]
 }
 
+/// The lanes of `u` and `v` (as 32 values) that `first` and `second` index.
+#[target_feature(enable = "avx512f")]
+#[inline]
+fn two_picks(u: __m512, v: __m512, first: __m512i, second: __m512i) -> (__m512, __m512) {
+    (
+        _mm512_permutex2var_ps(u, first, v),
+        _mm512_permutex2var_ps(u, second, v),
+    )
+}
+
 /// Output columns of 16 tiles: `y[j]` lane `l` is column `4 l + j`; returned as the 64
 /// columns in order, 16 per vector.
 #[target_feature(enable = "avx512f")]
@@ -545,14 +547,8 @@ fn interleave4(y: [__m512; 4]) -> [__m512; 4] {
     let lo = _mm512_setr_epi32(0, 16, 1, 17, 2, 18, 3, 19, 4, 20, 5, 21, 6, 22, 7, 23);
     let hi = _mm512_setr_epi32(8, 24, 9, 25, 10, 26, 11, 27, 12, 28, 13, 29, 14, 30, 15, 31);
     // Pairs (y0, y1) and (y2, y3) of each lane, then the two pairs of a lane side by side.
-    let (a, b) = (
-        _mm512_permutex2var_ps(y[0], lo, y[1]),
-        _mm512_permutex2var_ps(y[0], hi, y[1]),
-    );
-    let (c, d) = (
-        _mm512_permutex2var_ps(y[2], lo, y[3]),
-        _mm512_permutex2var_ps(y[2], hi, y[3]),
-    );
+    let (a, b) = two_picks(y[0], y[1], lo, hi);
+    let (c, d) = two_picks(y[2], y[3], lo, hi);
     let pd = |u: __m512, idx: __m512i, v: __m512| {
         _mm512_castpd_ps(_mm512_permutex2var_pd(
             _mm512_castps_pd(u),
